@@ -3,7 +3,9 @@
 The baseline opens the same bag with ``rosbags.highlevel.AnyReader`` and deserialises every
 message once, doing nothing else. Measured against it: the ingest (the Barrett converter reading,
 checking, assessing and segmenting into an episode, with nothing written) and the full
-conversion (that plus writing MCAP and Parquet). Target: at most 1.5x.
+conversion (``tactile_data.convert.convert``: source detection, input hashing, that ingest, MCAP
+and Parquet). Target: at most 1.5x. The three are measured in turn, ``--repeats`` times, and the
+best of each is kept, so that a slow moment of a noisy machine does not fall on one of them only.
 
     python benchmarks/bags.py [--messages N] [--storage ros1|ros2|mcap]
 """
@@ -58,7 +60,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--messages", type=int, default=100_000)
     parser.add_argument("--storage", default="ros1", choices=["ros1", "ros2", "mcap"])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     rate_hz = 100.0
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -68,9 +70,9 @@ def main() -> None:
                               storage=args.storage)
         trial = raw / "trial_000"
         bag = bag_of(trial)
-        baseline, count = min(bare_pass(bag) for _ in range(args.repeats))
-        ingest = min(timed_ingest(trial, Path(tmp_name) / "none") for _ in range(args.repeats))
-        full = min(timed_convert(trial, Path(tmp_name) / "out") for _ in range(args.repeats))
+        runs = [(bare_pass(bag), timed_ingest(trial, Path(tmp_name) / "none"),
+                 timed_convert(trial, Path(tmp_name) / "out")) for _ in range(args.repeats)]
+        (baseline, count), ingest, full = min(r[0] for r in runs), min(r[1] for r in runs), min(r[2] for r in runs)
         print(f"{count} messages ({args.storage}), bare AnyReader deserialise {baseline:6.2f} s")
         print(f"   ingest into an episode      {ingest:6.2f} s | ratio {ingest / baseline:4.2f}x")
         print(f"   full conversion (MCAP + Parquet) {full:6.2f} s | ratio {full / baseline:4.2f}x (target <= 1.5x)")

@@ -4,18 +4,18 @@ bare ``.mcap`` files, all read with ``rosbags``' AnyReader.
 Types come from the definitions embedded in the bag; a bag without any (ROS 2 sqlite bags
 recorded before Iron) is read with our typestore (ROS 2 Humble plus the ``.msg`` files of
 ``schemas/``). A message's time is its ``header.stamp`` when set (non-zero), else the time the
-bag received it. The wanted topics are read in one pass; each message is deserialised once.
+bag received it. The wanted topics are read in one pass; their messages are decoded in bulk.
 """
 
 from __future__ import annotations
 
 import re
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from itertools import chain
+from functools import partial
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -25,17 +25,15 @@ from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
 from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
 from tactile_data.episode import REPAIR
+from tactile_data.formats.bulk_decode import Columns, decode_columns
 from tactile_data.schemas import typestore
 
 __all__ = [
     "JOINT_STATE",
-    "Extract",
     "TopicMessages",
     "bag_name",
-    "bag_types",
     "find_bag",
     "joint_frame",
-    "joint_values",
     "read_topics",
     "topics_for",
 ]
@@ -49,30 +47,22 @@ NS_PER_S = 1_000_000_000
 READ_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, OSError)  # a bag rosbags cannot read
 
 
-Extract = Callable[[Any], Any]  # what a source keeps of each message (the message itself is dropped)
-
-
-def joint_values(msg: Any) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray]:
-    """What :func:`joint_frame` needs of a ``sensor_msgs/JointState`` (names as a tuple: the
-    garbage collector stops tracking those)."""
-    return tuple(msg.name), msg.position, msg.velocity, msg.effort
-
-
 @dataclass
 class TopicMessages:
-    """What was kept of the messages of one topic, in time order.
+    """The messages of one topic, in time order, decoded in groups of one layout.
 
     Attributes:
         topic: The topic.
         msgtype: Its message type.
         t_ns: Message times: ``header.stamp``, else the bag's receive time.
-        values: The extract of each message, in the order of ``t_ns``.
+        groups: The messages by layout (:class:`~tactile_data.formats.bulk_decode.Columns`;
+            their ``index`` are positions in ``t_ns``).
     """
 
     topic: str
     msgtype: str
     t_ns: np.ndarray
-    values: list[Any]
+    groups: list[Columns]
 
 
 def find_bag(trial_dir: Path) -> list[Path]:
@@ -105,16 +95,6 @@ def bag_name(trial: Trial, paths: Sequence[Path]) -> str:
     return trial.rel(", ".join(p.name for p in paths))
 
 
-def bag_types(paths: Sequence[Path]) -> dict[str, str] | None:
-    """Returns topic -> message type from a bag's connection list (no message is read), or
-    ``None`` when the bag cannot be opened."""
-    try:
-        with AnyReader(list(paths), default_typestore=typestore()) as reader:
-            return {c.topic: c.msgtype for c in reader.connections}
-    except READ_ERRORS:
-        return None
-
-
 def topics_for(trial: Trial, defaults: Mapping[str, str], options: ConvertOptions | None) -> dict[str, str]:
     """Returns stream -> topic: a source's defaults with the ``--topic NAME=TOPIC`` overrides.
 
@@ -130,65 +110,69 @@ def topics_for(trial: Trial, defaults: Mapping[str, str], options: ConvertOption
 
 
 def read_topics(trial: Trial, paths: Sequence[Path],
-                wanted: Mapping[str, tuple[str, Extract]]) -> tuple[dict[str, TopicMessages], list[str]]:
+                wanted: Mapping[str, str]) -> tuple[dict[str, TopicMessages], list[str]]:
     """Reads some topics of a bag in one pass; returns them by topic and report lines.
 
-    Each message is deserialised once; only its time and its extract are kept, so that memory
-    (and the garbage collector's work) stays small.
+    The messages of each topic are decoded in bulk (:mod:`tactile_data.formats.bulk_decode`);
+    messages that rosbags cannot deserialise are counted, reported and left out.
 
     Args:
         trial: The trial (for error messages).
         paths: The bag, as :func:`find_bag` returns it.
-        wanted: Topic -> (the message type it must have, one with a ``header``; what to keep
-            of each message).
+        wanted: Topic -> the message type it must have (one with a ``header``).
 
     Raises:
         TrialError: The bag cannot be read; a topic is missing, empty, of another type, or of a
             type that neither the bag nor ``schemas/`` defines.
     """
     rel = bag_name(trial, paths)
-    sinks = {topic: _Sink(extract, [], [], []) for topic, (_, extract) in wanted.items()}
+    sinks: dict[str, tuple[list[bytes], list[int]]] = {topic: ([], []) for topic in wanted}
+    decoded: dict[str, tuple[list[Columns], int]] = {}
     try:
         with AnyReader(list(paths), default_typestore=typestore()) as reader:
-            connections = _connections(reader, rel, {topic: msgtype for topic, (msgtype, _) in wanted.items()})
-            deserialize = reader.deserialize
-            for connection, t_ns, raw in reader.messages(connections):  # the hot loop: kept inline
-                msg = deserialize(raw, connection.msgtype)
-                extract, stamped, received, values = sinks[connection.topic]
-                stamp = msg.header.stamp
-                stamped.append(stamp.sec * NS_PER_S + stamp.nanosec)
+            connections = _connections(reader, rel, wanted)
+            for connection, t_ns, raw in reader.messages(connections):  # the hot loop: kept lean
+                raws, received = sinks[connection.topic]
+                raws.append(raw)
                 received.append(t_ns)
-                values.append(extract(msg))
+            encoding = "cdr" if reader.is2 else "ros1"
+            for topic, msgtype in wanted.items():
+                decoded[topic] = decode_columns(sinks[topic][0], msgtype, reader.typestore, encoding,
+                                                partial(reader.deserialize, typ=msgtype))
     except READ_ERRORS as error:
         raise TrialError(f"{rel}: cannot read the bag ({error})") from None
     found: dict[str, TopicMessages] = {}
     notes = []
-    for topic, (msgtype, _) in wanted.items():
-        sink = sinks[topic]
-        if not sink.values:
-            raise TrialError(f"{rel}: topic {topic} holds no messages")
-        data = TopicMessages(topic, msgtype, sink.times(), sink.values)
-        notes.append(f"{topic}: {len(data.values)} messages")
-        if np.any(np.diff(data.t_ns) < 0):
-            order = np.argsort(data.t_ns, kind="stable")
-            data.t_ns, data.values = data.t_ns[order], [data.values[i] for i in order]
+    for topic, msgtype in wanted.items():
+        groups, unreadable = decoded[topic]
+        received = np.asarray(sinks[topic][1], np.int64)
+        if unreadable:
+            notes.append(f"{paths[0].name}: {topic}: {unreadable} of {len(received)} messages cannot be "
+                         f"deserialised; left out {REPAIR}")
+        if not groups:
+            raise TrialError(f"{rel}: topic {topic} holds no {'readable ' if unreadable else ''}messages")
+        found[topic], moved = _in_time_order(topic, msgtype, groups, received)
+        notes.append(f"{topic}: {len(found[topic].t_ns)} messages")
+        if moved:
             notes.append(f"{paths[0].name}: {topic} time stamps were not in order; sorted {REPAIR}")
-        found[topic] = data
     return found, notes
 
 
-class _Sink(NamedTuple):
-    """One topic's message times and extracts, collected during the pass."""
-
-    extract: Extract
-    stamped: list[int]
-    received: list[int]
-    values: list[Any]
-
-    def times(self) -> np.ndarray:
-        """``header.stamp`` where set (non-zero), else the bag's receive time."""
-        stamped = np.asarray(self.stamped, np.int64)
-        return np.where(stamped != 0, stamped, np.asarray(self.received, np.int64))
+def _in_time_order(topic: str, msgtype: str, groups: list[Columns],
+                   received: np.ndarray) -> tuple[TopicMessages, bool]:
+    """The messages of a topic on their times (``header.stamp`` where set, non-zero; else the
+    bag's receive time) in time order, and whether they had to be sorted."""
+    kept = np.sort(np.concatenate([g.index for g in groups]))  # bag order, unreadable messages left out
+    stamped = np.zeros(len(received), np.int64)
+    for g in groups:
+        stamp = g.message.header.stamp
+        stamped[g.index] = np.asarray(stamp.sec, np.int64) * NS_PER_S + np.asarray(stamp.nanosec, np.int64)
+    times = np.where(stamped != 0, stamped, received)[kept]
+    order = np.argsort(times, kind="stable")
+    position = np.empty(len(received), np.int64)
+    position[kept[order]] = np.arange(len(kept))
+    regrouped = [Columns(position[g.index], g.message) for g in groups]
+    return TopicMessages(topic, msgtype, times[order], regrouped), bool(np.any(np.diff(times) < 0))
 
 
 def _connections(reader: AnyReader, rel: str, wanted: Mapping[str, str]) -> list[Any]:
@@ -206,22 +190,18 @@ def _connections(reader: AnyReader, rel: str, wanted: Mapping[str, str]) -> list
 
 
 def joint_frame(data: TopicMessages) -> pd.DataFrame:
-    """Returns ``sensor_msgs/JointState`` messages (kept with :data:`joint_values`) as the
-    long-form joints stream: one row per joint per message, NaN where a message leaves velocity
-    or effort empty."""
-    names = [v[0] for v in data.values]
-    counts = np.fromiter(map(len, names), np.int64, len(names))
+    """Returns ``sensor_msgs/JointState`` messages as the long-form joints stream: one row per
+    joint per message, NaN where a message leaves velocity or effort empty."""
+    parts = []
+    for g in data.groups:
+        msg, m, k = g.message, len(g.index), len(g.message.name)
 
-    def column(k: int) -> np.ndarray:
-        arrays = [v[k] for v in data.values]
-        lengths = np.fromiter(map(len, arrays), np.int64, len(arrays))
-        if not np.array_equal(lengths, counts):
-            arrays = [a if len(a) == n else np.full(n, np.nan) for a, n in zip(arrays, counts)]
-        return np.concatenate(arrays).astype(float) if arrays else np.zeros(0)
+        def values(array: np.ndarray, m: int = m, k: int = k) -> np.ndarray:
+            return array.reshape(-1).astype(float) if array.shape[1] == k else np.full(m * k, np.nan)
 
-    same = bool(names) and names.count(names[0]) == len(names)  # the usual case: one joint list throughout
-    joints = np.tile(np.array(names[0], object), len(names)) if same else list(chain.from_iterable(names))
-    return pd.DataFrame({
-        "t_ns": np.repeat(data.t_ns, counts), "joint": joints,
-        "position": column(1), "velocity": column(2), "effort": column(3),
-    })
+        parts.append((np.repeat(g.index, k), np.tile(np.array(msg.name, object), m),
+                      values(msg.position), values(msg.velocity), values(msg.effort)))
+    position, joint, *columns = (np.concatenate(c) for c in zip(*parts))
+    order = np.argsort(position, kind="stable")  # rows of one message stay in their order
+    return pd.DataFrame({"t_ns": data.t_ns[position[order]], "joint": joint[order],
+                         **{c: v[order] for c, v in zip(("position", "velocity", "effort"), columns)}})

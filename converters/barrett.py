@@ -21,7 +21,6 @@ streams (pads, joints, phases) are in :mod:`tactile_data.converters.hands`.
 from __future__ import annotations
 
 import math
-from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
@@ -31,15 +30,15 @@ import pandas as pd
 from tactile_data.assessment import AssessmentParams, grasp_quality
 from tactile_data.converters.bags import (
     JOINT_STATE,
+    TopicMessages,
     bag_name,
-    bag_types,
     find_bag,
     joint_frame,
-    joint_values,
     read_topics,
     topics_for,
 )
 from tactile_data.converters.hands import (
+    PADS_NAME,
     POSITION_PREFIX,
     HandRecording,
     PadSeries,
@@ -78,41 +77,41 @@ ANGLE_CLASSES = 36
 
 
 def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is a Barrett trial: ``barrett.csv``, or a bag with a TactileArray
-    topic (its connection list is all that is read). A bag that cannot be opened is claimed
-    too, unless ``pads.json`` makes the folder a Robotiq trial, so that converting it names the
-    problem."""
+    """Tells whether a folder is a Barrett trial: ``barrett.csv``, or a bag in a folder without
+    ``pads.json`` (which makes it a Robotiq trial). The bag is not opened: a bag without the
+    tactile array topic fails to convert with an error that lists the topics it has."""
     if (trial_dir / CSV_NAME).is_file():
         return True
-    try:
-        paths = find_bag(trial_dir)
-    except TrialError:  # several bags: claimed, so that converting it names the problem
-        return not (trial_dir / "pads.json").exists()
-    if not paths:
+    if (trial_dir / PADS_NAME).exists():
         return False
-    types = bag_types(paths)
-    if types is None:
-        return not (trial_dir / "pads.json").exists()
-    return TACTILE_ARRAY in types.values()
+    try:
+        return bool(find_bag(trial_dir))
+    except TrialError:  # several bags: claimed, so that converting it names the problem
+        return True
 
 
-def _cells(rel: str, pad: str, arrays: list[np.ndarray]) -> np.ndarray:
+def _cells(rel: str, pad: str, data: TopicMessages) -> np.ndarray:
     """One pad's cells over the messages as float32 ``[messages, 24]``.
 
     Raises:
         TrialError: Messages with another cell count, or NaN values.
     """
-    counts = np.fromiter(map(len, arrays), np.int64, len(arrays))
-    bad = counts != CELLS
-    if bad.any():
-        seen = " or ".join(str(c) for c in np.unique(counts[bad]))
-        raise TrialError(f"{rel}: {pad} has {seen} cells in {int(bad.sum())} of {len(arrays)} messages, "
-                         f"expected {CELLS}")
-    values = np.concatenate(arrays).reshape(len(arrays), CELLS).astype(np.float32, copy=False)
+    n = len(data.t_ns)
+    values = np.empty((n, CELLS), np.float32)
+    wrong: dict[int, int] = {}  # cell count -> messages
+    for g in data.groups:
+        cells = getattr(g.message, pad)
+        if cells.shape[1] == CELLS:
+            values[g.index] = cells
+        else:
+            wrong[cells.shape[1]] = wrong.get(cells.shape[1], 0) + len(g.index)
+    if wrong:
+        seen = " or ".join(str(c) for c in sorted(wrong))
+        raise TrialError(f"{rel}: {pad} has {seen} cells in {sum(wrong.values())} of {n} messages, expected {CELLS}")
     nan = np.isnan(values)
     if nan.any():
         raise TrialError(f"{rel}: {pad} has {int(nan.sum())} NaN values in {int(nan.any(axis=1).sum())} of "
-                         f"{len(arrays)} messages")
+                         f"{n} messages")
     return values
 
 
@@ -125,15 +124,12 @@ def read_bag(trial: Trial, options: ConvertOptions | None) -> HandRecording:
     """
     paths = find_bag(trial.path)
     topics = topics_for(trial, DEFAULT_TOPICS, options)
-    found, notes = read_topics(trial, paths, {topics["taxels"]: (TACTILE_ARRAY, attrgetter(*FINGERS, PALM)),
-                                              topics["joints"]: (JOINT_STATE, joint_values)})
+    found, notes = read_topics(trial, paths, {topics["taxels"]: TACTILE_ARRAY, topics["joints"]: JOINT_STATE})
     rel = bag_name(trial, paths)
     tactile = found[topics["taxels"]]
-    pads = [PadSeries(name, ROWS, COLS, _cells(rel, name, [v[k] for v in tactile.values]))
-            for k, name in enumerate(FINGERS)]
-    palm = [v[len(FINGERS)] for v in tactile.values]
-    if any(len(p) for p in palm):
-        pads.append(PadSeries(PALM, ROWS, COLS, _cells(rel, PALM, palm)))
+    pads = [PadSeries(name, ROWS, COLS, _cells(rel, name, tactile)) for name in FINGERS]
+    if any(g.message.palm.shape[1] for g in tactile.groups):
+        pads.append(PadSeries(PALM, ROWS, COLS, _cells(rel, PALM, tactile)))
     else:
         notes.append("taxels: no palm cells recorded")
     return HandRecording(tactile.t_ns, pads, joint_frame(found[topics["joints"]]), notes)

@@ -18,6 +18,7 @@ from tactile_data.episode import REPAIR, Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.phases import SETTLE_S, Signals, closing, contact, segment_phases
 
+PADS_NAME = "pads.json"  # the pad layouts of a Robotiq trial (its mark among hand trials)
 POSITION_PREFIX = "pos_"
 LISTED = 6  # column names an error lists before "and N more"
 TAXEL_COLUMNS = ["t_ns", "pad", "rows", "cols", "values"]

@@ -16,7 +16,6 @@ fingers, left out), contact = the summed taxels.
 from __future__ import annotations
 
 import json
-from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,9 +24,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import (JOINT_STATE, TopicMessages, bag_name, bag_types, find_bag, joint_frame,
-    joint_values, read_topics, topics_for)
+from tactile_data.converters.bags import (JOINT_STATE, TopicMessages, bag_name, find_bag, joint_frame,
+    read_topics, topics_for)
 from tactile_data.converters.hands import (
+    PADS_NAME,
     POSITION_PREFIX,
     HandRecording,
     PadSeries,
@@ -51,7 +51,6 @@ from tactile_data.phases import Signals
 __all__ = ["SOURCE", "Pad", "convert_trial", "detect", "phase_signals", "read_pads"]
 
 SOURCE = "robotiq"
-PADS_NAME = "pads.json"
 CSV_NAME = "robotiq.csv"
 TAXEL_ARRAY = "tactile_msgs/msg/TaxelArray"
 DEFAULT_TOPICS = {"taxels": "/taxels", "joints": "/joint_states"}
@@ -133,18 +132,16 @@ def read_pads(trial: Trial) -> list[Pad]:
 
 
 def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is a Robotiq trial: pads.json plus robotiq.csv or a bag with a
-    TaxelArray topic (or a bag that cannot be opened, so that converting it names the problem)."""
+    """Tells whether a folder is a Robotiq trial: pads.json plus robotiq.csv or a bag (not
+    opened: converting names what is wrong with it)."""
     if not (trial_dir / PADS_NAME).is_file():
         return False
     if (trial_dir / CSV_NAME).is_file():
         return True
     try:
-        paths = find_bag(trial_dir)
+        return bool(find_bag(trial_dir))
     except TrialError:  # several bags: claimed, so that converting it names the problem
         return True
-    types = bag_types(paths) if paths else {}
-    return types is None or TAXEL_ARRAY in types.values()
 
 
 def _check_cells(rel: str, pads: Sequence[Pad], grids: Sequence[np.ndarray], what: str) -> None:
@@ -165,34 +162,37 @@ def _check_cells(rel: str, pads: Sequence[Pad], grids: Sequence[np.ndarray], wha
                                  f"{len(grid)} {what}")
 
 
-def _pad_values(msg: Any) -> tuple[tuple[str, int, int, np.ndarray], ...]:
-    """What is kept of a TaxelArray: (name, rows, cols, values) of each pad."""
-    return tuple((p.name, p.rows, p.cols, p.values) for p in msg.pads)
-
-
 def _bag_grids(rel: str, pads: Sequence[Pad], data: TopicMessages) -> list[np.ndarray]:
     """Each pad's grid over the messages, ``[messages, rows * cols]``, in pads.json order.
 
     Raises:
-        TrialError: Messages whose pads, grids or value counts differ from pads.json.
+        TrialError: Messages whose pads, grids or value counts differ from pads.json (the first
+            problem, with the number of messages it is in).
     """
-    n = len(data.values)
+    n = len(data.t_ns)
     index = {p.name: j for j, p in enumerate(pads)}
-    groups: dict[tuple[tuple[str, int, int, int], ...], list[int]] = defaultdict(list)
-    for i, kept in enumerate(data.values):  # messages that share a layout are stacked at once
-        groups[tuple((name, rows, cols, len(values)) for name, rows, cols, values in kept)].append(i)
     grids = [np.full((n, p.rows * p.cols), np.nan, np.float32) for p in pads]
-    for layout, members in groups.items():
-        names = [name for name, *_ in layout]
+    problems: dict[str, int] = {}  # problem ("OF" where its count of messages goes) -> messages
+    for g in data.groups:
+        names = [p.name for p in g.message.pads]
         if sorted(names) != sorted(index):
-            raise TrialError(f"{rel}: {len(members)} of {n} messages hold the pads {', '.join(names) or '(none)'}; "
-                             f"pads.json lists {', '.join(index)}")
-        for k, (name, rows, cols, count) in enumerate(layout):
-            pad = pads[index[name]]
-            if (rows, cols, count) != (pad.rows, pad.cols, pad.rows * pad.cols):
-                raise TrialError(f"{rel}: pad {name} is {rows}x{cols} with {count} values in {len(members)} of {n} "
-                                 f"messages; pads.json says {pad.rows}x{pad.cols}")
-            grids[index[name]][members] = np.stack([data.values[i][k][3] for i in members])
+            problem = f"OF hold the pads {', '.join(names) or '(none)'}; pads.json lists {', '.join(index)}"
+            problems[problem] = problems.get(problem, 0) + len(g.index)
+            continue
+        for got in g.message.pads:
+            pad = pads[index[got.name]]
+            count = got.values.shape[1]
+            wrong = (got.rows != pad.rows) | (got.cols != pad.cols) | (count != pad.rows * pad.cols)
+            if wrong.any():
+                k = int(np.argmax(wrong))
+                problem = (f"pad {got.name} is {got.rows[k]}x{got.cols[k]} with {count} values in OF; pads.json "
+                           f"says {pad.rows}x{pad.cols}")
+                problems[problem] = problems.get(problem, 0) + int(wrong.sum())
+            else:
+                grids[index[got.name]][g.index] = got.values
+    if problems:
+        problem, count = next(iter(problems.items()))
+        raise TrialError(f"{rel}: " + problem.replace("OF", f"{count} of {n} messages", 1))
     _check_cells(rel, pads, grids, "messages")
     return grids
 
@@ -206,8 +206,7 @@ def read_bag(trial: Trial, pads: Sequence[Pad], options: ConvertOptions | None) 
     """
     paths = find_bag(trial.path)
     topics = topics_for(trial, DEFAULT_TOPICS, options)
-    found, notes = read_topics(trial, paths, {topics["taxels"]: (TAXEL_ARRAY, _pad_values),
-                                              topics["joints"]: (JOINT_STATE, joint_values)})
+    found, notes = read_topics(trial, paths, {topics["taxels"]: TAXEL_ARRAY, topics["joints"]: JOINT_STATE})
     taxels = found[topics["taxels"]]
     grids = _bag_grids(bag_name(trial, paths), pads, taxels)
     series = [PadSeries(p.name, p.rows, p.cols, g) for p, g in zip(pads, grids)]

@@ -1,16 +1,19 @@
 """Writes one episode to MCAP and/or Parquet as its samples arrive.
 
-Small streams (IMU, displacement) are handed over whole; frames one at a time, so a video is
-never held in memory. MCAP messages go out in time order: buffered small-stream messages are
-interleaved with the frames as they come.
+Sample streams (IMU, displacement, joints, taxels) are handed over whole; frames one at a time,
+so a video is never held in memory. MCAP messages go out in time order: buffered sample-stream
+messages are interleaved with the frames as they come. Whole streams are written to Parquet on a
+background thread (pyarrow encodes and compresses without the GIL) while MCAP is written.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass
+from operator import itemgetter
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -65,6 +68,8 @@ class EpisodeWriter:
             self._stack.enter_context(McapEpisodeWriter(mcap_path_of(out, episode_id))) if "mcap" in self.formats else None
         )
         self._tables: dict[str, StreamTableWriter] = {}
+        self._background = ThreadPoolExecutor(1, thread_name_prefix="parquet") if "parquet" in self.formats else None
+        self._written: list[Future[None]] = []  # the background writes of whole streams
         self._pending: deque[Message] = deque()  # sample-stream messages not yet written, by time
         self._sorted = True
 
@@ -72,6 +77,8 @@ class EpisodeWriter:
         return self
 
     def __exit__(self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None) -> None:
+        if self._background is not None:  # before the tables close
+            self._background.shutdown(cancel_futures=True)
         self._stack.__exit__(kind, value, tb)
 
     def _table(self, stream: str) -> StreamTableWriter:
@@ -83,11 +90,12 @@ class EpisodeWriter:
 
     def add_stream(self, stream: str, df: pd.DataFrame) -> None:
         """Adds a whole sample stream (a DataFrame of its table's columns, sorted by ``t_ns``;
-        long-form streams have one row per joint or pad and sample)."""
+        long-form streams have one row per joint or pad and sample). The DataFrame must not be
+        changed afterwards: it is written in the background."""
         times = df["t_ns"].to_numpy()
         self.stats.setdefault(stream, StreamStats()).add(np.unique(times) if stream in LONG_STREAMS else times)
-        if "parquet" in self.formats:
-            self._table(stream).write(df)
+        if self._background is not None:
+            self._written.append(self._background.submit(self._table(stream).write, df))
         if self._mcap is not None:
             self._pending.extend(stream_messages(stream, df))
             self._sorted = False
@@ -109,20 +117,26 @@ class EpisodeWriter:
         """Writes the pending messages up to ``t_ns`` (all of them for ``None``), in time order."""
         assert self._mcap is not None
         if not self._sorted:  # once per batch of streams; stable, so equal times keep their order
-            self._pending = deque(sorted(self._pending, key=lambda message: message[0]))
+            self._pending = deque(sorted(self._pending, key=itemgetter(0)))
             self._sorted = True
-        while self._pending and (t_ns is None or self._pending[0][0] <= t_ns):
+        if t_ns is None:
+            self._mcap.write_all(self._pending)
+            self._pending.clear()
+        while self._pending and self._pending[0][0] <= t_ns:
             self._mcap.write(self._pending.popleft())
 
     def finish(self, episode: Episode) -> dict[str, Any]:
         """Writes the phases and metadata, moves every file into place; returns the episode's row."""
-        mcap_rel = None
         if self._mcap is not None:
             self._flush_until(None)
+        for written in self._written:
+            written.result()  # raises what a background write raised
+        mcap_rel = None
+        if self._mcap is not None:
             start = min((s.first_ns for s in self.stats.values() if s.first_ns is not None), default=0)
             self._mcap.finish(episode, start)
             mcap_rel = str(mcap_path_of(self.out, self.episode_id).relative_to(self.out))
-        self._stack.close()
+        self.__exit__(None, None, None)
         if "parquet" in self.formats:
             for table in set(table_names()) - {"episodes"} - set(self._tables):
                 (self.dataset / table / f"{self.episode_id}.parquet").unlink(missing_ok=True)

@@ -6,6 +6,7 @@ One file per episode. Rosbags' AnyReader, Foxglove and Rerun open them as they a
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterable
 from contextlib import ExitStack
 from pathlib import Path
 from types import TracebackType
@@ -62,7 +63,7 @@ class McapEpisodeWriter:
         self._stack.__exit__(kind, value, tb)
 
     def _channel(self, topic: str, typename: str) -> int:
-        if topic not in self._channels:
+        if topic not in self._channels:  # first seen: its schema and channel are registered
             if typename not in self._schemas:
                 self._schemas[typename] = self._writer.register_schema(
                     name=typename, encoding="ros2msg", data=msgdef(typename).encode()
@@ -84,6 +85,16 @@ class McapEpisodeWriter:
         data = msg if isinstance(msg, bytes) else typestore().serialize_cdr(msg, typename)
         self.write_cdr(t_ns, topic, typename, data, sequence)
 
+    def write_all(self, messages: Iterable[Message]) -> None:
+        """Writes messages with the default sequence numbers (:meth:`write`, without its calls:
+        the hot loop of long streams)."""
+        add, counts, store = self._writer.add_message, self._sequence, typestore()
+        for t_ns, topic, typename, msg in messages:
+            channel = self._channel(topic, typename)
+            counts[channel] += 1
+            data = msg if isinstance(msg, bytes) else store.serialize_cdr(msg, typename)
+            add(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=counts[channel])
+
     def write_cdr(self, t_ns: int, topic: str, typename: str, data: bytes | memoryview,
                   sequence: int | None = None) -> None:
         """Writes one already serialised message."""
@@ -95,9 +106,7 @@ class McapEpisodeWriter:
     def finish(self, episode: Episode, start_ns: int) -> None:
         """Writes the episode info (at ``start_ns``), phases, metadata record and summary, then
         moves the file into place."""
-        self.write(episode_info_message(episode, start_ns))
-        for message in phase_messages(episode):
-            self.write(message)
+        self.write_all([episode_info_message(episode, start_ns), *phase_messages(episode)])
         self._writer.add_metadata(METADATA_NAME, episode_fields(episode))
         self._writer.finish()
         self._file.flush()

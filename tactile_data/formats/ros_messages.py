@@ -28,7 +28,7 @@ __all__ = [
     "frame_message",
     "frames_from_messages",
     "phase_messages",
-    "sample_slices",
+    "sample_starts",
     "stream_from_messages",
     "stream_messages",
     "stream_of_topic",
@@ -81,10 +81,14 @@ def stream_of_topic(topic: str) -> str | None:
                 topic.strip("/").split("/")[0])
 
 
-def sample_slices(t_ns: np.ndarray) -> list[slice]:
-    """Row ranges of equal time stamps in a long-form stream sorted by time: one per sample."""
-    starts = np.flatnonzero(np.diff(t_ns, prepend=t_ns[:1] - 1))
-    return [slice(a, b) for a, b in zip(starts, [*starts[1:], len(t_ns)])]
+def sample_starts(t_ns: np.ndarray) -> np.ndarray:
+    """First row of each run of equal time stamps in a long-form stream sorted by time: one per
+    sample."""
+    return np.flatnonzero(np.diff(t_ns, prepend=t_ns[:1] - 1))
+
+
+def _slices(starts: np.ndarray, rows: int) -> list[slice]:
+    return [slice(int(a), int(b)) for a, b in zip(starts, [*starts[1:], rows])]
 
 
 # --- IMU -------------------------------------------------------------------------------------
@@ -179,33 +183,34 @@ def _displacement_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
 
 # --- joints and taxels (long form) ----------------------------------------------------------
 
-def _uniform(df: pd.DataFrame, key: list[str]) -> tuple[list[slice], np.ndarray | None]:
-    """The samples of a long-form stream, and its per-sample rows of ``key`` when every sample
-    has the same ones (one layout: serialised in bulk), else ``None``."""
-    t = df["t_ns"].to_numpy(np.int64)
-    samples = sample_slices(t)
-    width = samples[0].stop if samples else 0
-    if not samples or any(s.stop - s.start != width for s in samples):
-        return samples, None
-    rows = df[key].to_numpy(object).reshape(len(samples), width, len(key))
-    return samples, (rows[0] if (rows == rows[0]).all() else None)
+def _layout(starts: np.ndarray, keys: list[np.ndarray]) -> np.ndarray | None:
+    """The rows of ``keys`` (one column each) of every sample of a long-form stream when every
+    sample has the same ones (one layout: serialised in bulk), else ``None``."""
+    rows = len(keys[0])
+    width = int(np.diff(starts[:2], append=rows)[0]) if len(starts) else 0
+    if not len(starts) or width * len(starts) != rows or np.any(starts != np.arange(len(starts)) * width):
+        return None
+    blocks = [np.asarray(key).reshape(len(starts), width) for key in keys]
+    if not all((block == block[0]).all() for block in blocks):
+        return None
+    return np.stack([block[0] for block in blocks], axis=1).astype(object)
 
 
 def _joint_messages(df: pd.DataFrame) -> Iterator[Message]:
     t = df["t_ns"].to_numpy(np.int64)
     values = {c: np.ascontiguousarray(df[c].to_numpy(float)) for c in ("position", "velocity", "effort")}
-    samples, layout = _uniform(df, ["joint"])
+    starts = sample_starts(t)
+    names = df["joint"].to_numpy(object)
+    layout = _layout(starts, [names])
     if layout is not None:
-        starts = t[[s.start for s in samples]]
         template = joint_state_template("hand", [str(name) for name in layout[:, 0]])
-        data = template.fill(starts, {c: v.reshape(len(samples), -1) for c, v in values.items()})
-        yield from ((int(ts), *JOINTS, raw) for ts, raw in zip(starts, data))
+        data = template.fill(t[starts], {c: v.reshape(len(starts), -1) for c, v in values.items()})
+        yield from ((int(ts), *JOINTS, raw) for ts, raw in zip(t[starts], data))
         return
     joint_state = _types()[JOINTS[1]]
-    names = df["joint"].tolist()
-    for rows in samples:
+    for rows in _slices(starts, len(t)):
         yield int(t[rows.start]), *JOINTS, joint_state(
-            header=_header(t[rows.start], "hand"), name=names[rows], **{c: v[rows] for c, v in values.items()}
+            header=_header(t[rows.start], "hand"), name=list(names[rows]), **{c: v[rows] for c, v in values.items()}
         )
 
 
@@ -227,19 +232,20 @@ def _joints_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
 def _taxel_messages(df: pd.DataFrame) -> Iterator[Message]:
     t = df["t_ns"].to_numpy(np.int64)
     values = df["values"].tolist()
-    samples, layout = _uniform(df.assign(count=[len(v) for v in values]), ["pad", "rows", "cols", "count"])
+    counts = np.fromiter(map(len, values), np.int64, len(values))
+    starts = sample_starts(t)
+    names, rows_, cols_ = (df[c].to_numpy() for c in ("pad", "rows", "cols"))
+    layout = _layout(starts, [names, rows_, cols_, counts])
     if layout is not None:
-        starts = t[[s.start for s in samples]]
-        width = len(layout)
         template = taxel_array_template("hand", [(str(n), int(r), int(c), int(k)) for n, r, c, k in layout])
-        arrays = {f"values{k}": np.stack(values[k::width]) if int(layout[k][3]) else np.zeros((len(samples), 0))
-                  for k in range(width)}
-        yield from ((int(ts), *TAXELS, raw) for ts, raw in zip(starts, template.fill(starts, arrays)))
+        flat = np.concatenate(values).reshape(len(starts), -1) if len(values) else np.zeros((0, 0))
+        ends = np.cumsum(layout[:, 3].astype(np.int64))
+        arrays = {f"values{k}": flat[:, end - count:end] for k, (count, end) in enumerate(zip(layout[:, 3], ends))}
+        yield from ((int(ts), *TAXELS, raw) for ts, raw in zip(t[starts], template.fill(t[starts], arrays)))
         return
     types = _types()
     array, pad = types[TAXELS[1]], types["tactile_msgs/msg/TaxelPad"]
-    names, rows_, cols_ = df["pad"].tolist(), df["rows"].tolist(), df["cols"].tolist()
-    for rows in samples:
+    for rows in _slices(starts, len(t)):
         pads = [pad(name=names[i], rows=int(rows_[i]), cols=int(cols_[i]), values=np.asarray(values[i], np.float32))
                 for i in range(rows.start, rows.stop)]
         yield int(t[rows.start]), *TAXELS, array(header=_header(t[rows.start], "hand"), pads=pads)

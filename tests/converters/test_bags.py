@@ -20,18 +20,20 @@ from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
-from tactile_data.converters.bags import bag_types, find_bag, joint_frame, joint_values, read_topics, topics_for
+from tactile_data.converters.bags import find_bag, joint_frame, read_topics, topics_for
 from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
 from tactile_data.schemas import typestore
 
 T0 = 1_700_000_000_000_000_000
 KINDS = ("ros1", "sqlite3", "mcap", "bare-mcap")
 JOINT_STATE = "sensor_msgs/msg/JointState"
-JOINTS_WANTED = {"/joint_states": (JOINT_STATE, joint_values)}
+JOINTS_WANTED = {"/joint_states": JOINT_STATE}
 
 
-def whole(msg: Any) -> Any:
-    return msg
+def messages(data: Any) -> list[Any]:
+    """The messages of a topic one by one, in time order."""
+    at = {int(i): (g, k) for g in data.groups for k, i in enumerate(g.index)}
+    return [g.message_at(k) for g, k in (at[i] for i in range(len(data.t_ns)))]
 
 Record = tuple[str, str, int, Any]  # (topic, type, bag time ns, message)
 
@@ -92,10 +94,9 @@ def joints_records(n: int = 5, topic: str = "/joint_states", **kwargs: Any) -> l
 # --- finding bags ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_find_bag_finds_each_kind_and_bag_types_lists_topics(tmp_path, kind):
+def test_find_bag_finds_each_kind(tmp_path, kind):
     path = write_bag(bag_path(tmp_path / "t", kind), kind, joints_records())
     assert find_bag(tmp_path / "t") == [path]
-    assert bag_types([path]) == {"/joint_states": JOINT_STATE}
 
 
 def test_find_bag_reads_split_ros1_bags_as_one(tmp_path):
@@ -104,14 +105,13 @@ def test_find_bag_reads_split_ros1_bags_as_one(tmp_path):
     second = write_bag(bag_path(tmp_path, "ros1", "rec_1"), "ros1", records[3:])
     assert find_bag(tmp_path) == [first, second]
     found, _ = read_topics(Trial(tmp_path), [first, second], JOINTS_WANTED)
-    assert len(found["/joint_states"].values) == 6
+    assert len(found["/joint_states"].t_ns) == 6
 
 
-def test_find_bag_ignores_other_files_and_bag_types_none_for_garbage(tmp_path):
+def test_find_bag_ignores_other_files(tmp_path):
     (tmp_path / "notes.txt").write_text("x")
+    (tmp_path / "notes.bag.txt").write_text("x")
     assert find_bag(tmp_path) == []
-    (tmp_path / "broken.bag").write_bytes(b"#ROSBAG V2.0\nnot really")
-    assert bag_types(find_bag(tmp_path)) is None
 
 
 # --- reading topics ----------------------------------------------------------------------------
@@ -145,7 +145,7 @@ def test_out_of_order_stamps_are_sorted_and_reported(tmp_path):
     found, notes = read_topics(Trial(tmp_path), [path], JOINTS_WANTED)
     data = found["/joint_states"]
     assert data.t_ns.tolist() == [T0 + 1000 * k for k in range(4)]
-    assert [v[1][0] for v in data.values] == [0, 1, 2, 3]
+    assert [m.position[0] for m in messages(data)] == [0, 1, 2, 3]
     assert notes[-1] == "x.bag: /joint_states time stamps were not in order; sorted (repair)"
 
 
@@ -153,7 +153,7 @@ def test_missing_topic_names_the_topics_there_are(tmp_path):
     trial = Trial(tmp_path / "trial_007")
     path = write_bag(bag_path(trial.path, "ros1", "x"), "ros1", joints_records() + joints_records(topic="/b"))
     with pytest.raises(TrialError) as error:
-        read_topics(trial, [path], {"/bhand_node/tact_array": ("bhand_controller/msg/TactileArray", whole)})
+        read_topics(trial, [path], {"/bhand_node/tact_array": "bhand_controller/msg/TactileArray"})
     assert str(error.value) == "trial_007/x.bag: no topic /bhand_node/tact_array (has /b, /joint_states)"
 
 
@@ -161,7 +161,7 @@ def test_topic_of_another_type_is_an_error(tmp_path):
     path = write_bag(tmp_path / "x.bag", "ros1", joints_records())
     with pytest.raises(TrialError, match=r"x.bag: topic /joint_states is of type sensor_msgs/msg/JointState, "
                                          r"expected tactile_msgs/msg/TaxelArray$"):
-        read_topics(Trial(tmp_path), [path], {"/joint_states": ("tactile_msgs/msg/TaxelArray", whole)})
+        read_topics(Trial(tmp_path), [path], {"/joint_states": "tactile_msgs/msg/TaxelArray"})
 
 
 def test_bag_without_definitions_is_read_with_schemas(tmp_path):
@@ -171,9 +171,8 @@ def test_bag_without_definitions_is_read_with_schemas(tmp_path):
     taxels = store.types["tactile_msgs/msg/TaxelArray"](header=header, pads=[pad])
     path = write_bag(tmp_path / "bag", "sqlite3", [("/taxels", "tactile_msgs/msg/TaxelArray", T0, taxels)],
                      definitions=False)
-    assert bag_types([path]) == {"/taxels": "tactile_msgs/msg/TaxelArray"}
-    found, _ = read_topics(Trial(tmp_path), [path], {"/taxels": ("tactile_msgs/msg/TaxelArray", whole)})
-    assert found["/taxels"].values[0].pads[0].values[0] == 1.0
+    found, _ = read_topics(Trial(tmp_path), [path], {"/taxels": "tactile_msgs/msg/TaxelArray"})
+    assert messages(found["/taxels"])[0].pads[0].values[0] == 1.0
 
 
 CUSTOM = "custom_msgs/msg/Grip"
@@ -191,7 +190,7 @@ def test_type_found_nowhere_is_an_error_naming_topic_and_type(tmp_path):
     grip = store.types[CUSTOM](header=stamp(T0, store), force=1.0)
     path = write_bag(tmp_path / "bag", "sqlite3", [("/grip", CUSTOM, T0, grip)], store=store, definitions=False)
     with pytest.raises(TrialError) as error:
-        read_topics(Trial(tmp_path), [path], {"/grip": (CUSTOM, whole)})
+        read_topics(Trial(tmp_path), [path], {"/grip": CUSTOM})
     assert str(error.value) == (f"{tmp_path.name}/bag: topic /grip is of type {CUSTOM}, which neither the bag nor "
                                 "schemas/ defines")
 
@@ -200,8 +199,8 @@ def test_custom_type_with_embedded_definition_reads(tmp_path):
     store = custom_store()
     grip = store.types[CUSTOM](header=stamp(T0, store), force=2.5)
     path = write_bag(tmp_path / "x.bag", "ros1", [("/grip", CUSTOM, T0, grip)], store=store)
-    found, _ = read_topics(Trial(tmp_path), [path], {"/grip": (CUSTOM, whole)})
-    assert found["/grip"].values[0].force == 2.5
+    found, _ = read_topics(Trial(tmp_path), [path], {"/grip": CUSTOM})
+    assert messages(found["/grip"])[0].force == 2.5
 
 
 def test_empty_topic_is_an_error(tmp_path):
