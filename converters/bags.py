@@ -32,6 +32,7 @@ __all__ = [
     "JOINT_STATE",
     "TopicMessages",
     "bag_name",
+    "bag_types",
     "find_bag",
     "joint_frame",
     "read_topics",
@@ -95,6 +96,16 @@ def bag_name(trial: Trial, paths: Sequence[Path]) -> str:
     return trial.rel(", ".join(p.name for p in paths))
 
 
+def bag_types(paths: Sequence[Path]) -> dict[str, str] | None:
+    """Returns topic -> message type from a bag's connection list (no message is read), or
+    ``None`` when the bag cannot be opened."""
+    try:
+        with AnyReader(list(paths), default_typestore=typestore()) as reader:
+            return {c.topic: c.msgtype for c in reader.connections}
+    except READ_ERRORS:
+        return None
+
+
 def topics_for(trial: Trial, defaults: Mapping[str, str], options: ConvertOptions | None) -> dict[str, str]:
     """Returns stream -> topic: a source's defaults with the ``--topic NAME=TOPIC`` overrides.
 
@@ -135,10 +146,11 @@ def read_topics(trial: Trial, paths: Sequence[Path],
                 raws, received = sinks[connection.topic]
                 raws.append(raw)
                 received.append(t_ns)
-            encoding = "cdr" if reader.is2 else "ros1"
+            store = reader.typestore  # its deserialisers raise SerdeError, which decode_columns counts
+            encoding, deserialize = ("cdr", store.deserialize_cdr) if reader.is2 else ("ros1", store.deserialize_ros1)
             for topic, msgtype in wanted.items():
-                decoded[topic] = decode_columns(sinks[topic][0], msgtype, reader.typestore, encoding,
-                                                partial(reader.deserialize, typ=msgtype))
+                decoded[topic] = decode_columns(sinks[topic][0], msgtype, store, encoding,
+                                                partial(deserialize, typename=msgtype))
     except READ_ERRORS as error:
         raise TrialError(f"{rel}: cannot read the bag ({error})") from None
     found: dict[str, TopicMessages] = {}
@@ -202,6 +214,8 @@ def joint_frame(data: TopicMessages) -> pd.DataFrame:
         parts.append((np.repeat(g.index, k), np.tile(np.array(msg.name, object), m),
                       values(msg.position), values(msg.velocity), values(msg.effort)))
     position, joint, *columns = (np.concatenate(c) for c in zip(*parts))
-    order = np.argsort(position, kind="stable")  # rows of one message stay in their order
-    return pd.DataFrame({"t_ns": data.t_ns[position[order]], "joint": joint[order],
-                         **{c: v[order] for c, v in zip(("position", "velocity", "effort"), columns)}})
+    if np.any(np.diff(position) < 0):  # several groups, or sorted by time: rows of a message stay in order
+        order = np.argsort(position, kind="stable")
+        position, joint, columns = position[order], joint[order], [v[order] for v in columns]
+    return pd.DataFrame({"t_ns": data.t_ns[position], "joint": joint,
+                         **dict(zip(("position", "velocity", "effort"), columns))})

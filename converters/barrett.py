@@ -32,6 +32,7 @@ from tactile_data.converters.bags import (
     JOINT_STATE,
     TopicMessages,
     bag_name,
+    bag_types,
     find_bag,
     joint_frame,
     read_topics,
@@ -77,17 +78,22 @@ ANGLE_CLASSES = 36
 
 
 def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is a Barrett trial: ``barrett.csv``, or a bag in a folder without
-    ``pads.json`` (which makes it a Robotiq trial). The bag is not opened: a bag without the
-    tactile array topic fails to convert with an error that lists the topics it has."""
+    """Tells whether a folder is a Barrett trial: ``barrett.csv``, or a bag with a TactileArray
+    topic (its connection list is all that is read). A bag that cannot be opened is claimed
+    too, unless ``pads.json`` makes the folder a Robotiq trial, so that converting it names the
+    problem."""
     if (trial_dir / CSV_NAME).is_file():
         return True
-    if (trial_dir / PADS_NAME).exists():
-        return False
     try:
-        return bool(find_bag(trial_dir))
+        paths = find_bag(trial_dir)
     except TrialError:  # several bags: claimed, so that converting it names the problem
-        return True
+        return not (trial_dir / PADS_NAME).exists()
+    if not paths:
+        return False
+    types = bag_types(paths)
+    if types is None:
+        return not (trial_dir / PADS_NAME).exists()
+    return TACTILE_ARRAY in types.values()
 
 
 def _cells(rel: str, pad: str, data: TopicMessages) -> np.ndarray:

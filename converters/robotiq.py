@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import (JOINT_STATE, TopicMessages, bag_name, find_bag, joint_frame,
+from tactile_data.converters.bags import (JOINT_STATE, TopicMessages, bag_name, bag_types, find_bag, joint_frame,
     read_topics, topics_for)
 from tactile_data.converters.hands import (
     PADS_NAME,
@@ -132,16 +132,18 @@ def read_pads(trial: Trial) -> list[Pad]:
 
 
 def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is a Robotiq trial: pads.json plus robotiq.csv or a bag (not
-    opened: converting names what is wrong with it)."""
+    """Tells whether a folder is a Robotiq trial: pads.json plus robotiq.csv or a bag with a
+    TaxelArray topic (or a bag that cannot be opened, so that converting it names the problem)."""
     if not (trial_dir / PADS_NAME).is_file():
         return False
     if (trial_dir / CSV_NAME).is_file():
         return True
     try:
-        return bool(find_bag(trial_dir))
+        paths = find_bag(trial_dir)
     except TrialError:  # several bags: claimed, so that converting it names the problem
         return True
+    types = bag_types(paths) if paths else {}
+    return types is None or TAXEL_ARRAY in types.values()
 
 
 def _check_cells(rel: str, pads: Sequence[Pad], grids: Sequence[np.ndarray], what: str) -> None:
@@ -172,27 +174,29 @@ def _bag_grids(rel: str, pads: Sequence[Pad], data: TopicMessages) -> list[np.nd
     n = len(data.t_ns)
     index = {p.name: j for j, p in enumerate(pads)}
     grids = [np.full((n, p.rows * p.cols), np.nan, np.float32) for p in pads]
-    problems: dict[str, int] = {}  # problem ("OF" where its count of messages goes) -> messages
+    problems: dict[tuple[str, str], int] = {}  # (text before, after "<k> of <n> messages") -> k
     for g in data.groups:
         names = [p.name for p in g.message.pads]
         if sorted(names) != sorted(index):
-            problem = f"OF hold the pads {', '.join(names) or '(none)'}; pads.json lists {', '.join(index)}"
+            problem = ("", f" hold the pads {', '.join(names) or '(none)'}; pads.json lists {', '.join(index)}")
             problems[problem] = problems.get(problem, 0) + len(g.index)
             continue
         for got in g.message.pads:
             pad = pads[index[got.name]]
             count = got.values.shape[1]
             wrong = (got.rows != pad.rows) | (got.cols != pad.cols) | (count != pad.rows * pad.cols)
-            if wrong.any():
-                k = int(np.argmax(wrong))
-                problem = (f"pad {got.name} is {got.rows[k]}x{got.cols[k]} with {count} values in OF; pads.json "
-                           f"says {pad.rows}x{pad.cols}")
-                problems[problem] = problems.get(problem, 0) + int(wrong.sum())
-            else:
+            if not wrong.any():
                 grids[index[got.name]][g.index] = got.values
+                continue
+            grid_shapes, seen = np.unique(np.stack([got.rows[wrong], got.cols[wrong]], axis=1), axis=0,
+                                          return_counts=True)
+            for (rows, cols), k in zip(grid_shapes, seen):
+                problem = (f"pad {got.name} is {rows}x{cols} with {count} values in ",
+                           f"; pads.json says {pad.rows}x{pad.cols}")
+                problems[problem] = problems.get(problem, 0) + int(k)
     if problems:
-        problem, count = next(iter(problems.items()))
-        raise TrialError(f"{rel}: " + problem.replace("OF", f"{count} of {n} messages", 1))
+        (before, after), k = next(iter(problems.items()))
+        raise TrialError(f"{rel}: {before}{k} of {n} messages{after}")
     _check_cells(rel, pads, grids, "messages")
     return grids
 

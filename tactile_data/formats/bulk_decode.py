@@ -4,11 +4,13 @@
 rosbags deserialises one message at a time, which costs about as much as reading the bag. The
 messages of a topic nearly always share one layout (the same frame id, joint names, pad names
 and array lengths), so their numbers sit at the same byte offsets. The layout of one message is
-worked out from its type's definition, every message of the same length whose other bytes are
-that message's is decoded by numpy in one go, and the rest get layouts of their own (a few) or
-are deserialised one by one by rosbags. Layouts follow rosbags: ROS1 (little endian, no
-alignment) and CDR (either byte order, alignment counted from the end of the 4-byte
-encapsulation header). Each layout's first message is checked against rosbags' own result.
+worked out from its type's definition, and every message of the same length whose other bytes
+are that message's is decoded by numpy in one go; the rest get layouts of their own (a few) or
+are deserialised one by one by rosbags, as are lengths that few messages have. Layouts are
+those of ROS1 (little endian, no alignment) and CDR (either byte order, each number aligned to
+its size from the end of the 4-byte encapsulation header); types where rosbags lays out bytes
+otherwise (fixed arrays of length 0) are left to rosbags, and the first and the last message of
+each layout are checked against rosbags' own result.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ DTYPES = {"bool": "?", "byte": "i1", "char": "u1", "int8": "i1", "uint8": "u1", 
 CDR_HEADER = 4
 CDR_TAIL = 3  # padding a CDR message may end with
 LAYOUTS_PER_LENGTH = 4  # layouts tried per message length before the rest go one by one
+FEW = 8  # a message length that fewer messages have goes one by one
 ROS1_PLACEHOLDER = "structure_needs_at_least_one_member"  # an empty ROS 2 type's field, absent in ROS1
 
 
@@ -52,13 +55,22 @@ class Columns:
         return _pick(self.message, k)
 
 
+def _fields(message: Any) -> list[str]:
+    """The fields of a rosbags message (not its constants, which are class variables)."""
+    return [f.name for f in fields(message) if not str(f.type).startswith("ClassVar")]
+
+
+def _is_message(value: Any) -> bool:
+    return hasattr(value, "__dataclass_fields__")
+
+
 def _pick(value: Any, k: int) -> Any:
     if isinstance(value, np.ndarray):
         return value[k]
     if isinstance(value, list) and value and not isinstance(value[0], str):
         return [_pick(v, k) for v in value]
-    if hasattr(value, "__dataclass_fields__"):
-        return replace(value, **{f.name: _pick(getattr(value, f.name), k) for f in fields(value)})
+    if _is_message(value):
+        return replace(value, **{name: _pick(getattr(value, name), k) for name in _fields(value)})
     return value
 
 
@@ -74,7 +86,8 @@ class UnsupportedLayout(Exception):
 
 
 # A plan says where a message's values are: ("number", offset, dtype, count or None for a
-# scalar), ("value", the value), ("message", class, [(field, plan)]), ("messages", [plans]).
+# scalar), ("value", the value), ("zero",) for the placeholder of an empty type (not in ROS1's
+# bytes), ("message", class, [(field, plan)]), ("messages", [plans]).
 Plan = tuple[Any, ...]
 
 
@@ -130,8 +143,8 @@ class _Layout:
         return ("number", offset, np.dtype(self.order + DTYPES[base]), count)
 
     def _message(self, typename: str) -> Plan:
-        entries = [(name, self._field(desc)) for name, desc in self.store.fielddefs[typename][1]
-                   if not (self.ros1 and name == ROS1_PLACEHOLDER)]
+        entries = [(name, ("zero",) if self.ros1 and name == ROS1_PLACEHOLDER else self._field(desc))
+                   for name, desc in self.store.fielddefs[typename][1]]
         return ("message", self.store.types[typename], entries)
 
     def _field(self, desc: Any) -> Plan:
@@ -141,6 +154,8 @@ class _Layout:
         if kind == Nodetype.BASE:
             return self._element(desc, None)
         element, length = args
+        if kind == Nodetype.ARRAY and length == 0:
+            raise UnsupportedLayout("a fixed array of length 0 (rosbags aligns it as if it held elements)")
         return self._element(element, length if kind == Nodetype.ARRAY else self._uint32(), listed=True)
 
     def _element(self, desc: Any, count: int | None, listed: bool = False) -> Plan:
@@ -168,6 +183,8 @@ def _build(plan: Plan, matrix: np.ndarray) -> Any:
         return values[:, 0] if count is None else values
     if kind == "value":
         return plan[1]
+    if kind == "zero":
+        return np.zeros(len(matrix), np.uint8)
     if kind == "messages":
         return [_build(p, matrix) for p in plan[1]]
     _, cls, entries = plan
@@ -184,7 +201,7 @@ def _lift(value: Any) -> Any:
         return value
     if isinstance(value, list):
         return [_lift(v) for v in value]
-    return replace(value, **{f.name: _lift(getattr(value, f.name)) for f in fields(value)})
+    return replace(value, **{name: _lift(getattr(value, name)) for name in _fields(value)})
 
 
 def _equal(a: Any, b: Any) -> bool:
@@ -197,27 +214,33 @@ def _equal(a: Any, b: Any) -> bool:
         return bool(np.all((a == b) | both_nan))
     if isinstance(a, list) and isinstance(b, list):
         return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
-    if hasattr(a, "__dataclass_fields__") and type(a) is type(b):
-        return all(_equal(getattr(a, f.name), getattr(b, f.name)) for f in fields(a))
+    if _is_message(a) and type(a) is type(b):
+        return all(_equal(getattr(a, name), getattr(b, name)) for name in _fields(a))
     return bool(a == b)
 
 
 def _one_layout(raws: Sequence[bytes], members: np.ndarray, typename: str, store: Any, encoding: Encoding,
                 deserialize: Callable[[bytes], Any]) -> tuple[Columns, np.ndarray] | None:
     """Decodes the members (messages of one length) that share the first one's layout; returns
-    them and the mask of those that do, or ``None`` when that layout cannot be worked out."""
+    them and the mask of those that do, or ``None`` when that layout cannot be worked out or
+    does not decode its first and last message as rosbags does."""
     first = raws[members[0]]
     try:
         layout = _Layout(store, bytes(first), encoding)
         plan = layout.plan(typename)
-        if not _equal(_build(plan, np.frombuffer(first, np.uint8)[None]), _lift(deserialize(first))):
-            return None
-    except (UnsupportedLayout, UnicodeDecodeError, SerdeError):
+    except (UnsupportedLayout, UnicodeDecodeError):
         return None
-    matrix = np.frombuffer(b"".join(raws[i] for i in members), np.uint8).reshape(len(members), -1)
+    matrix = np.frombuffer(b"".join([raws[i] for i in members]), np.uint8).reshape(len(members), -1)
     fixed = np.flatnonzero(~layout.numbers)
     same = (matrix[:, fixed] == matrix[0, fixed]).all(axis=1)
-    return Columns(members[same], _build(plan, matrix[same])), same
+    last = int(np.flatnonzero(same)[-1])
+    try:
+        checked = all(_equal(_build(plan, matrix[[k]]), _lift(deserialize(raws[members[k]]))) for k in {0, last})
+    except SerdeError:
+        return None
+    if not checked:
+        return None
+    return Columns(members[same], _build(plan, matrix if same.all() else matrix[same])), same
 
 
 def decode_columns(raws: Sequence[bytes], typename: str, store: Any, encoding: Encoding,
@@ -233,11 +256,12 @@ def decode_columns(raws: Sequence[bytes], typename: str, store: Any, encoding: E
             decodes the messages that fit none).
     """
     lengths = np.fromiter(map(len, raws), np.int64, len(raws))
+    _, inverse, counts = np.unique(lengths, return_inverse=True, return_counts=True)
+    by_length = np.split(np.argsort(inverse, kind="stable"), np.cumsum(counts)[:-1]) if len(raws) else []
     groups: list[Columns] = []
     unreadable = 0
-    for length in np.unique(lengths):
-        left = np.flatnonzero(lengths == length)
-        for _ in range(LAYOUTS_PER_LENGTH):
+    for left in by_length:
+        for _ in range(LAYOUTS_PER_LENGTH if len(left) >= FEW else 0):
             decoded = _one_layout(raws, left, typename, store, encoding, deserialize) if len(left) else None
             if decoded is None:
                 break

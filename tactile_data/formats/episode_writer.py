@@ -45,6 +45,10 @@ class FrameRecord:
     pixels: np.ndarray
 
 
+class Unfinished(Exception):
+    """An episode writer left without :meth:`EpisodeWriter.finish` (its files are dropped)."""
+
+
 def mcap_path_of(out: Path, episode_id: str) -> Path:
     """Returns where an episode's MCAP file goes in a convert output."""
     return out / "episodes" / f"{episode_id}.mcap"
@@ -72,14 +76,25 @@ class EpisodeWriter:
         self._written: list[Future[None]] = []  # the background writes of whole streams
         self._pending: deque[Message] = deque()  # sample-stream messages not yet written, by time
         self._sorted = True
+        self._finished = False
 
     def __enter__(self) -> EpisodeWriter:
         return self
 
     def __exit__(self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None) -> None:
-        if self._background is not None:  # before the tables close
-            self._background.shutdown(cancel_futures=True)
-        self._stack.__exit__(kind, value, tb)
+        """Leaving without :meth:`finish`, or on an exception, puts nothing in place."""
+        if not self._finished and kind is None:
+            kind, value = Unfinished, Unfinished(f"{self.episode_id}: left without finish()")
+        self._close(kind, value, tb)
+
+    def _close(self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None) -> None:
+        """Stops the background writes (waiting for them; dropping those not started when
+        aborting), then closes every file: into place, or removed when ``kind`` is set."""
+        try:
+            if self._background is not None:
+                self._background.shutdown(cancel_futures=kind is not None)
+        finally:  # even when a second Ctrl-C lands in the wait
+            self._stack.__exit__(kind, value, tb)
 
     def _table(self, stream: str) -> StreamTableWriter:
         table = table_of_stream(stream)
@@ -136,7 +151,8 @@ class EpisodeWriter:
             start = min((s.first_ns for s in self.stats.values() if s.first_ns is not None), default=0)
             self._mcap.finish(episode, start)
             mcap_rel = str(mcap_path_of(self.out, self.episode_id).relative_to(self.out))
-        self.__exit__(None, None, None)
+        self._finished = True
+        self._close(None, None, None)
         if "parquet" in self.formats:
             for table in set(table_names()) - {"episodes"} - set(self._tables):
                 (self.dataset / table / f"{self.episode_id}.parquet").unlink(missing_ok=True)

@@ -205,7 +205,7 @@ def _joint_messages(df: pd.DataFrame) -> Iterator[Message]:
     if layout is not None:
         template = joint_state_template("hand", [str(name) for name in layout[:, 0]])
         data = template.fill(t[starts], {c: v.reshape(len(starts), -1) for c, v in values.items()})
-        yield from ((int(ts), *JOINTS, raw) for ts, raw in zip(t[starts], data))
+        yield from ((ts, *JOINTS, raw) for ts, raw in zip(t[starts].tolist(), data))
         return
     joint_state = _types()[JOINTS[1]]
     for rows in _slices(starts, len(t)):
@@ -241,7 +241,7 @@ def _taxel_messages(df: pd.DataFrame) -> Iterator[Message]:
         flat = np.concatenate(values).reshape(len(starts), -1) if len(values) else np.zeros((0, 0))
         ends = np.cumsum(layout[:, 3].astype(np.int64))
         arrays = {f"values{k}": flat[:, end - count:end] for k, (count, end) in enumerate(zip(layout[:, 3], ends))}
-        yield from ((int(ts), *TAXELS, raw) for ts, raw in zip(t[starts], template.fill(t[starts], arrays)))
+        yield from ((ts, *TAXELS, raw) for ts, raw in zip(t[starts].tolist(), template.fill(t[starts], arrays)))
         return
     types = _types()
     array, pad = types[TAXELS[1]], types["tactile_msgs/msg/TaxelPad"]

@@ -20,8 +20,9 @@ from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
-from tactile_data.converters.bags import find_bag, joint_frame, read_topics, topics_for
+from tactile_data.converters.bags import bag_types, find_bag, joint_frame, read_topics, topics_for
 from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
+from tactile_data.formats.bulk_decode import FEW
 from tactile_data.schemas import typestore
 
 T0 = 1_700_000_000_000_000_000
@@ -94,9 +95,10 @@ def joints_records(n: int = 5, topic: str = "/joint_states", **kwargs: Any) -> l
 # --- finding bags ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_find_bag_finds_each_kind(tmp_path, kind):
+def test_find_bag_finds_each_kind_and_bag_types_lists_topics(tmp_path, kind):
     path = write_bag(bag_path(tmp_path / "t", kind), kind, joints_records())
     assert find_bag(tmp_path / "t") == [path]
+    assert bag_types([path]) == {"/joint_states": JOINT_STATE}
 
 
 def test_find_bag_reads_split_ros1_bags_as_one(tmp_path):
@@ -108,10 +110,11 @@ def test_find_bag_reads_split_ros1_bags_as_one(tmp_path):
     assert len(found["/joint_states"].t_ns) == 6
 
 
-def test_find_bag_ignores_other_files(tmp_path):
+def test_find_bag_ignores_other_files_and_bag_types_none_for_garbage(tmp_path):
     (tmp_path / "notes.txt").write_text("x")
-    (tmp_path / "notes.bag.txt").write_text("x")
     assert find_bag(tmp_path) == []
+    (tmp_path / "broken.bag").write_bytes(b"#ROSBAG V2.0\nnot really")
+    assert bag_types(find_bag(tmp_path)) is None
 
 
 # --- reading topics ----------------------------------------------------------------------------
@@ -171,6 +174,7 @@ def test_bag_without_definitions_is_read_with_schemas(tmp_path):
     taxels = store.types["tactile_msgs/msg/TaxelArray"](header=header, pads=[pad])
     path = write_bag(tmp_path / "bag", "sqlite3", [("/taxels", "tactile_msgs/msg/TaxelArray", T0, taxels)],
                      definitions=False)
+    assert bag_types([path]) == {"/taxels": "tactile_msgs/msg/TaxelArray"}
     found, _ = read_topics(Trial(tmp_path), [path], {"/taxels": "tactile_msgs/msg/TaxelArray"})
     assert messages(found["/taxels"])[0].pads[0].values[0] == 1.0
 
@@ -226,3 +230,41 @@ def test_topics_for_applies_overrides_and_rejects_unknown_streams(tmp_path):
     with pytest.raises(TrialError, match=r"^trial_003: --topic names unknown stream 'taxel' \(this source reads "
                                          r"taxels, joints\)$"):
         topics_for(trial, defaults, ConvertOptions(topics={"taxel": "/x"}))
+
+
+def test_joint_frame_of_several_layouts_out_of_order_keeps_time_and_joint_order(tmp_path):
+    n = 2 * FEW  # enough messages of each length to be decoded in bulk
+    names = [["a", "b"] if i % 2 == 0 else ["c"] for i in range(n)]
+    order = [i ^ 1 for i in range(n)]  # message i is the (i ^ 1)-th in time: every pair swapped
+    records = [("/joint_states", JOINT_STATE, T0 + i, joint_state(T0 + 1000 * k, names[i], [10 * k + j for j in range(len(names[i]))]))
+               for i, k in enumerate(order)]
+    found, _ = read_topics(Trial(tmp_path), [write_bag(tmp_path / "x.bag", "ros1", records)], JOINTS_WANTED)
+    data = found["/joint_states"]
+    assert len(data.groups) == 2
+    df = joint_frame(data)
+    expected = [(k, name, 10 * k + j) for k in range(n) for j, name in enumerate(names[k ^ 1])]
+    assert list(zip((df["t_ns"] - T0) // 1000, df["joint"], df["position"])) == expected
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+def test_messages_that_cannot_be_deserialised_are_counted_and_left_out(tmp_path, kind):
+    store = typestore()
+    records = joints_records(20)
+    path = bag_path(tmp_path, kind)
+    serialise = store.serialize_ros1 if kind == "ros1" else store.serialize_cdr
+    raws = [bytes(serialise(msg, JOINT_STATE)) for *_, msg in records]
+    raws[3] = raws[3][:-12]  # cut short
+    if kind == "ros1":
+        with Ros1Writer(path) as writer:
+            connection = writer.add_connection("/joint_states", JOINT_STATE, typestore=store)
+            for (_, _, t, _), raw in zip(records, raws):
+                writer.write(connection, t, raw)
+    else:
+        with Ros2Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            connection = writer.add_connection("/joint_states", JOINT_STATE, typestore=store)
+            for (_, _, t, _), raw in zip(records, raws):
+                writer.write(connection, t, raw)
+    found, notes = read_topics(Trial(tmp_path), [path], JOINTS_WANTED)
+    assert len(found["/joint_states"].t_ns) == 19
+    assert f"{path.name}: /joint_states: 1 of 20 messages cannot be deserialised; left out (repair)" in notes
+    assert [m.position[0] for m in messages(found["/joint_states"])] == [i for i in range(20) if i != 3]

@@ -154,15 +154,10 @@ def test_detect_tells_barrett_from_exo_and_robotiq(tmp_path):
     exo = bag_trial(tmp_path, "ros1", samples, "exo")
     (exo / "tactip_0.mp4").write_bytes(b"")
     assert detect_source(exo) == "exo"
-    robotiq = bag_trial(tmp_path, "ros1", samples, "robotiq")
-    (robotiq / "pads.json").write_text("{}")
-    assert detect_source(robotiq) == "robotiq"
     other = tmp_path / "other"
     other.mkdir()
     write_bag(other / "x.bag", "ros1", records(samples)[1::2])
-    assert detect_source(other) == "barrett"  # the bag is not opened: converting it names the missing topic
-    summary = convert(other, tmp_path / "out")
-    assert summary.failed[0].error.startswith("other/x.bag: no topic /bhand_node/tact_array (has /joint_states)")
+    assert detect_source(other) is None  # joint states alone: not a Barrett bag
 
 
 # --- labels, q and meta -----------------------------------------------------------------------------

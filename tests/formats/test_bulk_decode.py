@@ -14,7 +14,7 @@ from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
 from tactile_data.formats import bulk_decode
-from tactile_data.formats.bulk_decode import decode_columns
+from tactile_data.formats.bulk_decode import FEW, decode_columns
 from tactile_data.schemas import typestore
 
 KITCHEN = "tactile_test/msg/Kitchen"
@@ -123,20 +123,24 @@ def decode(raws: list[bytes], encoding: str) -> bulk_decode.Decoded:
 
 
 @settings(max_examples=80, deadline=None)
-@given(layouts=st.lists(shapes, min_size=1, max_size=3), picks=st.lists(st.integers(0, 2), min_size=1, max_size=12),
+@given(layouts=st.lists(shapes, min_size=1, max_size=3),
+       picks=st.lists(st.tuples(st.integers(0, 2), st.integers(1, FEW + 2)), min_size=1, max_size=8),
        encoding=st.sampled_from(["ros1", "cdr-le", "cdr-be"]), seed=st.integers(0, 2**32 - 1))
 def test_every_message_decodes_as_rosbags_does(layouts, picks, encoding, seed):
     rng = np.random.default_rng(seed)
-    msgs = [kitchen(layouts[k % len(layouts)], rng) for k in picks]
-    raws = [serialise(m, encoding) for m in msgs]
+    shapes_used = [layouts[k % len(layouts)] for k, copies in picks for _ in range(copies)]
+    raws = [serialise(kitchen(shape, rng), encoding) for shape in shapes_used]
     groups, unreadable = decode(raws, encoding)
     assert unreadable == 0
     index = np.concatenate([g.index for g in groups])
-    assert sorted(index.tolist()) == list(range(len(msgs)))  # each message once
-    assert len(groups) <= len({repr(layouts[k % len(layouts)]) for k in picks})  # in bulk, a group per layout
+    assert sorted(index.tolist()) == list(range(len(raws)))  # each message once
     for g in groups:
         for k, i in enumerate(g.index):
             assert same(g.message_at(k), deserialiser(encoding)(raws[i]))
+    # in bulk: a group per layout, but for lengths too few messages have (those go one by one)
+    lengths = np.array([len(r) for r in raws])
+    alone = sum(n for n in np.unique(lengths, return_counts=True)[1] if n < FEW)
+    assert len(groups) <= len({repr(s) for s in shapes_used}) + alone
 
 
 @pytest.mark.parametrize("encoding", ["ros1", "cdr-le"])
@@ -155,11 +159,11 @@ def test_a_message_rosbags_cannot_read_is_counted_and_the_rest_decode():
     rng = np.random.default_rng(2)
     shape = {"frame_id": "hand", "text": "", "words": [], "pair": ["", ""], "f32s": 1, "f64s": 1, "octets": 1,
              "i16s": 1, "pads": []}
-    raws = [serialise(kitchen(shape, rng), "cdr-le") for _ in range(5)]
+    raws = [serialise(kitchen(shape, rng), "cdr-le") for _ in range(2 * FEW)]
     raws[2] = raws[2][:-9]  # cut short
     groups, unreadable = decode(raws, "cdr-le")
     assert unreadable == 1
-    assert sorted(np.concatenate([g.index for g in groups]).tolist()) == [0, 1, 3, 4]
+    assert sorted(np.concatenate([g.index for g in groups]).tolist()) == [i for i in range(2 * FEW) if i != 2]
 
 
 def test_a_message_whose_layout_differs_from_its_lengths_twin_decodes_on_its_own():
@@ -168,9 +172,40 @@ def test_a_message_whose_layout_differs_from_its_lengths_twin_decodes_on_its_own
     rng = np.random.default_rng(3)
     base = {"frame_id": "ab", "text": "cd", "words": [], "pair": ["", ""], "f32s": 2, "f64s": 0, "octets": 0,
             "i16s": 0, "pads": []}
-    msgs = [kitchen(base, rng), kitchen({**base, "frame_id": "ba"}, rng), kitchen(base, rng)]
-    raws = [serialise(m, "ros1") for m in msgs]
+    frames = ["ab", "ba"] * FEW
+    raws = [serialise(kitchen({**base, "frame_id": f}, rng), "ros1") for f in frames]
     assert len({len(r) for r in raws}) == 1
     groups, _ = decode(raws, "ros1")
-    assert sorted(g.index.tolist() for g in groups) == [[0, 2], [1]]
+    assert sorted(g.index.tolist() for g in groups) == [list(range(0, 2 * FEW, 2)), list(range(1, 2 * FEW, 2))]
     assert {g.message.header.frame_id for g in groups} == {"ab", "ba"}
+
+
+def custom(definition: str, name: str = "tactile_test/msg/Custom") -> tuple[Typestore, str]:
+    store = Typestore()
+    store.register(typestore().fielddefs)
+    store.register(get_types_from_msg(definition, name))
+    return store, name
+
+
+@pytest.mark.parametrize(("definition", "bulk"), [
+    ("uint8 K=3\nstring NAME=hand\nfloat64 x\nuint8 a", True),  # constants are no fields of the bytes
+    ("std_msgs/Empty e\nfloat32 x", True),  # an empty type: a placeholder byte in CDR, nothing in ROS1
+    ("uint8 a\nstring[0] z\nuint8[4] b\nuint32 e", False),  # rosbags aligns a fixed array of length 0
+])
+@pytest.mark.parametrize("encoding", ["ros1", "cdr"])
+def test_special_definitions_decode_as_rosbags_does(definition, bulk, encoding):
+    store, name = custom(definition)
+    cls = store.types[name]
+    rng = np.random.default_rng(4)
+    empty = "std_msgs/Empty" in definition
+    values = {"x": lambda: float(rng.normal()), "a": lambda: 7, "b": lambda: rng.integers(0, 255, 4, dtype=np.uint8),
+              "z": lambda: [], "e": store.types["std_msgs/msg/Empty"] if empty else lambda: int(rng.integers(2**32))}
+    msgs = [cls(**{f: values[f]() for f, _ in store.fielddefs[name][1]}) for _ in range(2 * FEW)]
+    ser = store.serialize_ros1 if encoding == "ros1" else store.serialize_cdr
+    de = store.deserialize_ros1 if encoding == "ros1" else store.deserialize_cdr
+    raws = [bytes(ser(m, name)) for m in msgs]
+    groups, unreadable = decode_columns(raws, name, store, encoding, lambda raw: de(raw, name))
+    assert unreadable == 0 and (len(groups) == 1) == bulk
+    for g in groups:
+        for k, i in enumerate(g.index):
+            assert same(g.message_at(k), de(raws[i], name))

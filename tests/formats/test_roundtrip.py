@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 import tactile_data as td
 from tactile_data.episode import Episode
-from tactile_data.formats.episode_writer import mcap_path_of, write_episode
+from tactile_data.formats.episode_writer import EpisodeWriter, mcap_path_of, write_episode
 from tactile_data.formats.parquet_dataset import write_episodes_table
 from tactile_data.frames import preprocess
 
@@ -104,4 +105,20 @@ def test_failed_write_leaves_nothing(tmp_path, episode):
                         "sources": {**episode.sources, "imu": episode.stream("imu").drop(columns="temperature_c")}})
     with pytest.raises(KeyError):
         write_episode(broken, tmp_path, ["mcap", "parquet"])
+    assert [p for p in tmp_path.rglob("*") if p.is_file()] == []
+
+
+def test_a_writer_left_without_finish_puts_nothing_in_place(tmp_path, episode):
+    with EpisodeWriter(tmp_path, episode.episode_id, ["mcap", "parquet"]) as writer:
+        for stream in ("imu", "displacement"):
+            writer.add_stream(stream, episode.stream(stream))
+    assert [p for p in tmp_path.rglob("*") if p.is_file()] == []
+
+
+def test_a_background_parquet_error_fails_finish_and_leaves_nothing(tmp_path, episode):
+    imu = episode.stream("imu").assign(temperature_c="warm")  # not a float: pyarrow refuses it on the thread
+    with pytest.raises(pa.ArrowException):
+        with EpisodeWriter(tmp_path, episode.episode_id, ["parquet"]) as writer:
+            writer.add_stream("imu", imu)
+            writer.finish(episode)
     assert [p for p in tmp_path.rglob("*") if p.is_file()] == []
