@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.episode import LABELS, PHASES
+from tactile_data.episode import LABELS, PHASES, REPAIR
 
 __all__ = [
     "ConvertOptions",
@@ -124,6 +124,14 @@ class Trial:
         if label is not None and label not in LABELS:
             raise TrialError(f"{where}: label must be stable or unstable, not {label!r}")
         return label
+
+
+    def conflicts(self) -> list[str]:
+        """Report lines where trial.json and labels.csv give the same field different values
+        (trial.json's is kept)."""
+        return [f"trial.json {key} {self.meta[key]!r}, labels.csv row {self.session_entry[key]!r}: trial.json's kept "
+                f"{REPAIR}" for key in ("object", "label")
+                if self.meta.get(key) and self.session_entry.get(key) and str(self.meta[key]) != self.session_entry[key]]
 
 
 def read_labels_csv(session: Path) -> dict[str, dict[str, str]]:

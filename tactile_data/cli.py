@@ -111,6 +111,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
                               on_result=lambda _: bar.update())
         except InputError as error:
             raise CliError(str(error)) from None
+    for note in summary.notes:
+        _warn(note)
     for result in summary.results:
         for line in result.report:
             if line.endswith(ATTENTION):

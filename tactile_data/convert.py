@@ -67,8 +67,11 @@ class TrialResult:
 
 @dataclass
 class ConvertSummary:
+    """What a conversion did: a result per trial, and notes on the session as a whole."""
+
     results: list[TrialResult]
     out: Path
+    notes: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> list[TrialResult]:
@@ -194,6 +197,7 @@ def convert_one(job: TrialJob) -> TrialResult:
         with EpisodeWriter(job.out, episode_id, job.formats) as writer:
             episode = SOURCES[job.source].convert_trial(trial, writer, size=job.size, options=job.options)
             episode.inputs, episode.converter_version = inputs, __version__
+            episode.report += trial.conflicts()
             row = writer.finish(episode)
         _record(job, episode_id, digest, row, previous)
         return TrialResult(episode_id, "converted", report=episode.report)
@@ -303,6 +307,10 @@ def convert(
         labels = read_labels_csv(session)
     except TrialError as error:
         raise InputError(str(error)) from None
+    names = {path.name for path, _ in trials}
+    orphans = sorted(set(labels) - names) if session == src else []
+    notes = [f"{session.name}/labels.csv: rows for trials that are not in the session: "
+             f"{', '.join(orphans)} (not read)"] if orphans else []
     _prepare(out)
     todo = [TrialJob(path, kind, out, tuple(formats), overwrite, size, labels.get(path.name, {}),
                      options or ConvertOptions()) for path, kind in trials]
@@ -319,7 +327,7 @@ def convert(
             _run_pool(todo, workers, collect)
     finally:
         _write_episodes_table(out)
-    return ConvertSummary(sorted(results, key=lambda r: r.episode_id), out)
+    return ConvertSummary(sorted(results, key=lambda r: r.episode_id), out, notes)
 
 
 def _collector(on_result: Callable[[TrialResult], None] | None

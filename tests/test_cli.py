@@ -54,6 +54,18 @@ def test_a_failed_trial_exits_1_and_names_it(out, tmp_path, capsys):
     assert "Traceback" not in err
 
 
+def test_label_conflicts_and_stray_label_rows_are_warned_about(out, tmp_path, capsys):
+    raw = Path(shutil.copytree(out / "raw", tmp_path / "raw"))
+    rows = (raw / "labels.csv").read_text().splitlines()
+    trial, obj, label = rows[1].split(",")
+    other = "stable" if label == "unstable" else "unstable"
+    (raw / "labels.csv").write_text("\n".join([rows[0], f"{trial},{obj},{other}", *rows[2:], "trial_099,cup,stable"]))
+    assert main(["convert", str(raw), str(tmp_path / "out"), "--quiet"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "warning: raw/labels.csv: rows for trials that are not in the session: trial_099 (not read)"
+    assert f"warning: {trial}/trial.json label {label!r}, labels.csv row {other!r}: trial.json's kept (repair)" in err
+
+
 def test_info_lists_streams_labels_and_phases(out, capsys):
     assert main(["info", str(out / "out")]) == 0
     text = capsys.readouterr().out

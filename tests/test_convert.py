@@ -222,11 +222,19 @@ def test_labels_csv_fills_in_and_trial_json_wins_and_changes_are_seen(raw, tmp_p
     flipped = {"stable": "unstable", "unstable": "stable"}
     labels["label"] = labels["label"].map(flipped)  # disagrees with every trial.json
     labels.to_csv(raw / "labels.csv", index=False)
+    labels.loc[len(labels)] = {**labels.iloc[0].to_dict(), "trial": "trial_099"}  # no such trial
+    labels.to_csv(raw / "labels.csv", index=False)
     out = tmp_path / "out"
-    convert(raw, out)
+    summary = convert(raw, out)
+    assert summary.notes == [f"{raw.name}/labels.csv: rows for trials that are not in the session: trial_099 (not read)"]
     episodes = td.open_dataset(out).episodes.set_index("episode_id")["label"]
     assert episodes["trial_000"] == flipped[truth["trial_000"]]  # from labels.csv
-    assert episodes["trial_001"] == truth["trial_001"]  # trial.json wins
+    assert episodes["trial_001"] == truth["trial_001"]  # trial.json wins, and says so
+    report = next(r.report for r in summary.results if r.episode_id == "trial_001")
+    assert (f"trial.json label {truth['trial_001']!r}, labels.csv row {flipped[truth['trial_001']]!r}: trial.json's "
+            "kept (repair)") in report
+    assert not any("labels.csv row" in line for line in next(r.report for r in summary.results
+                                                              if r.episode_id == "trial_000"))
     labels.loc[labels["trial"] == "trial_000", "label"] = truth["trial_000"]
     labels.to_csv(raw / "labels.csv", index=False)
     summary = convert(raw, out)
