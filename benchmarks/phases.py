@@ -1,9 +1,10 @@
 """Phase segmentation error against the synthesiser's ground truth.
 
 Synthesises a session, converts it, and prints the error of the automatic grasp onset (onset
-of closing) and lift onset (onset of upward motion) per trial and in summary, plus the same
-with the IMU removed (lift = closing stopped + settle time) and with the displacement removed
-(grasp onset from tactile contact).
+of closing) and lift onset (onset of upward motion) in summary: for the exoskeleton, plus the
+same with the IMU removed (lift = closing stopped + settle time) and with the displacement
+removed (grasp onset from tactile contact); then for the Barrett and Robotiq hands (joints and
+taxels; the Barrett hand's strain gauges too).
 
     python benchmarks/phases.py [--episodes N] [--seed S]
 """
@@ -19,7 +20,9 @@ import numpy as np
 
 import tactile_data as td
 from tactile_data.convert import convert
+from tactile_data.synth.barrett import synth_barrett_session
 from tactile_data.synth.exo import synth_exo_session
+from tactile_data.synth.robotiq import synth_robotiq_session
 
 
 def errors_ms(raw: Path, out: Path) -> dict[str, np.ndarray]:
@@ -61,6 +64,10 @@ def main() -> None:
         for trial in (p for p in raw.iterdir() if p.is_dir()):
             (trial / "displacement.csv").unlink(missing_ok=True)
         report("tactile frames only", errors_ms(raw, Path(tmp_name) / "frames"))
+        for name, synth in (("Barrett hand", synth_barrett_session), ("Robotiq hand", synth_robotiq_session)):
+            hand = Path(tmp_name) / name.split()[0].lower()
+            synth(hand, episodes=args.episodes, seed=args.seed)
+            report(name, errors_ms(hand, Path(tmp_name) / f"{hand.name}-out"))
 
 
 if __name__ == "__main__":

@@ -13,8 +13,9 @@ and at the end of the recording, after the lift-and-swing (``q_final``); stable 
 ``q_final`` > threshold. Both go into ``meta`` with the parameters used.
 
 Phases: the aperture is minus the mean flexion of the finger joints, the contact signal the
-summed taxel pressure; there is no IMU, so the lift starts when the closing has stopped plus
-:data:`tactile_data.phases.SETTLE_S`. Manual ``phases.json`` wins. The helpers for hand
+summed taxel pressure; there is no IMU, so the lift starts when the summed strain leaves its
+level of the hold (the object's weight passing to the fingers), else when the closing has
+stopped plus :data:`tactile_data.phases.SETTLE_S`. Manual ``phases.json`` wins. The helpers for hand
 streams (pads, joints, phases) are in :mod:`tactile_data.converters.hands`.
 """
 
@@ -43,7 +44,6 @@ from tactile_data.converters.hands import (
     POSITION_PREFIX,
     HandRecording,
     PadSeries,
-    closed_at,
     episode_signals,
     ignored_bag_note,
     joint_rows,
@@ -58,7 +58,7 @@ from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, rea
 from tactile_data.episode import Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.frames import DEFAULT_SIZE
-from tactile_data.phases import Signals
+from tactile_data.phases import Signals, closed_at
 
 __all__ = ["SOURCE", "angle_class", "closed_at", "convert_trial", "detect", "phase_signals"]
 
@@ -196,6 +196,17 @@ def strain_series(joints: pd.DataFrame) -> list[tuple[np.ndarray, np.ndarray]] |
     return series
 
 
+def finger_load(joints: pd.DataFrame) -> tuple[np.ndarray, np.ndarray] | None:
+    """(t_ns, summed strain of the three fingers): it rises as the lift hands the object's weight
+    from the table to the fingers. ``None`` when a finger has no strain reading."""
+    if strain_series(joints) is None:
+        return None
+    rows = joints[joints["joint"].isin(STRAIN_JOINTS) & joints["effort"].notna()]
+    total = rows.groupby("t_ns", sort=True)["effort"].agg(["sum", "count"])
+    total = total[total["count"] == len(STRAIN_JOINTS)]
+    return total.index.to_numpy(np.int64), total["sum"].to_numpy(float)
+
+
 def assess(recording: HandRecording, strain: list[tuple[np.ndarray, np.ndarray]], moment: int | None,
            params: AssessmentParams) -> float:
     """q from the last samples at or before ``moment`` (``None``: the end of the recording)."""
@@ -238,7 +249,7 @@ def assessment_params(trial: Trial, options: ConvertOptions | None) -> Assessmen
 
 def phase_signals(episode: Episode) -> Signals:
     """The signals that segment a Barrett episode's phases (``tactile-data annotate``)."""
-    return episode_signals(episode, flexion_joints)
+    return episode_signals(episode, flexion_joints, finger_load)
 
 
 def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SIZE,
@@ -255,7 +266,7 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
     recording.notes.extend(ignored_bag_note(trial, CSV_NAME))
     writer.add_stream("taxels", taxel_frame(recording.t_ns, recording.pads))
     writer.add_stream("joints", recording.joints)
-    signals = recording_signals(writer, recording, flexion_joints)
+    signals = recording_signals(writer, recording, flexion_joints, finger_load)
     closed_ns = closed_at(signals)
     strain = strain_series(recording.joints)
     q_closed = None if strain is None or closed_ns is None else assess(recording, strain, closed_ns, params)

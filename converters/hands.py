@@ -16,7 +16,7 @@ from tactile_data.converters.bags import find_bag
 from tactile_data.converters.trial import Trial, TrialError, read_manual_phases
 from tactile_data.episode import REPAIR, Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
-from tactile_data.phases import SETTLE_S, Signals, closing, contact, segment_phases
+from tactile_data.phases import Signals, segment_phases
 
 PADS_NAME = "pads.json"  # the pad layouts of a Robotiq trial (its mark among hand trials)
 POSITION_PREFIX = "pos_"
@@ -24,6 +24,7 @@ LISTED = 6  # column names an error lists before "and N more"
 TAXEL_COLUMNS = ["t_ns", "pad", "rows", "cols", "values"]
 JOINT_COLUMNS = ["t_ns", "joint", "position", "velocity", "effort"]
 Flexion = Callable[[pd.DataFrame], list[str]]  # a hand's closing joints among those of a joints stream
+Load = Callable[[pd.DataFrame], tuple[np.ndarray, np.ndarray] | None]  # a hand's finger load from its joints
 
 
 class PadSeries(NamedTuple):
@@ -131,15 +132,16 @@ def pressure(recording: HandRecording) -> tuple[np.ndarray, np.ndarray]:
 
 
 def hand_signals(span: tuple[int, int], contact: tuple[np.ndarray, np.ndarray], joints: pd.DataFrame,
-                 flexion: Sequence[str]) -> Signals:
+                 flexion: Sequence[str], load: tuple[np.ndarray, np.ndarray] | None = None) -> Signals:
     """The segmentation signals of a hand: aperture = minus the mean position of the ``flexion``
-    joints (none without positions), contact = the summed taxels (``contact``)."""
+    joints (none without positions), contact = the summed taxels (``contact``), and the finger
+    ``load`` where the hand measures one."""
     rows = joints[joints["joint"].isin(flexion) & joints["position"].notna()]
     aperture = None
     if len(rows):
         mean = rows.groupby("t_ns", sort=True)["position"].mean()
         aperture = (mean.index.to_numpy(np.int64), -mean.to_numpy(float))
-    return Signals(span[0], span[1], aperture, None, contact)
+    return Signals(span[0], span[1], aperture, None, contact, load)
 
 
 def written_span(writer: EpisodeWriter) -> tuple[int, int]:
@@ -155,23 +157,6 @@ def episode_streams(episode: Episode) -> tuple[tuple[int, int], tuple[np.ndarray
     return episode.time_range or (0, 0), contact_signal(taxels), joints
 
 
-def closed_at(signals: Signals) -> int | None:
-    """The moment the hand is closed: the fingers have stopped (aperture) and the pressure has
-    settled (contact), whichever comes later, but no later than the lift onset that segmentation
-    assumes (fingers stopped + :data:`SETTLE_S`); either signal alone when only one shows it.
-
-    The squeeze after the fingers meet the object barely moves the joints, so the aperture alone
-    says "stopped" while the grip is still building.
-    """
-    stopped = closing(signals.aperture) if signals.aperture is not None else None
-    settled = contact(signals.contact) if signals.contact is not None else None
-    if stopped is None:
-        return None if settled is None else settled[1]
-    if settled is None:
-        return stopped[1]
-    return min(max(stopped[1], settled[1]), stopped[1] + int(SETTLE_S * 1e9))
-
-
 def set_phases(episode: Episode, trial: Trial, signals: Signals) -> None:
     """Sets the episode's phases: manual ``phases.json`` if there is one, else segmented."""
     manual = read_manual_phases(trial)
@@ -183,12 +168,15 @@ def set_phases(episode: Episode, trial: Trial, signals: Signals) -> None:
     episode.report += notes
 
 
-def recording_signals(writer: EpisodeWriter, recording: HandRecording, flexion: Flexion) -> Signals:
+def recording_signals(writer: EpisodeWriter, recording: HandRecording, flexion: Flexion,
+                      load: Load | None = None) -> Signals:
     """The segmentation signals of a recording whose streams ``writer`` holds."""
-    return hand_signals(written_span(writer), pressure(recording), recording.joints, flexion(recording.joints))
+    joints = recording.joints
+    return hand_signals(written_span(writer), pressure(recording), joints, flexion(joints),
+                        None if load is None else load(joints))
 
 
-def episode_signals(episode: Episode, flexion: Flexion) -> Signals:
+def episode_signals(episode: Episode, flexion: Flexion, load: Load | None = None) -> Signals:
     """The segmentation signals of a written hand episode (``tactile-data annotate``)."""
     span, contact, joints = episode_streams(episode)
-    return hand_signals(span, contact, joints, flexion(joints))
+    return hand_signals(span, contact, joints, flexion(joints), None if load is None else load(joints))

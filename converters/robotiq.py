@@ -31,7 +31,6 @@ from tactile_data.converters.hands import (
     POSITION_PREFIX,
     HandRecording,
     PadSeries,
-    closed_at,
     episode_signals,
     ignored_bag_note,
     joint_rows,
@@ -46,7 +45,7 @@ from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, rea
 from tactile_data.episode import Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.frames import DEFAULT_SIZE
-from tactile_data.phases import Signals
+from tactile_data.phases import Signals, closed_at
 
 __all__ = ["SOURCE", "Pad", "convert_trial", "detect", "phase_signals", "read_pads"]
 

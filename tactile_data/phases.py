@@ -4,8 +4,9 @@
   exoskeleton's displacement sensor; a robot hand's finger joints). Without an aperture signal:
   the onset of contact (tactile frames changing, taxel pressure rising).
 - *lift* starts at the onset of upward motion in the IMU (vertical specific force, in the world
-  frame when the IMU gives its orientation). Without an IMU: when the closing has stopped, plus
-  :data:`SETTLE_S`.
+  frame when the IMU gives its orientation). Without an IMU: when the finger load (a robot
+  hand's strain gauges) leaves its level of the hold, as the object's weight passes from the
+  table to the hand. Without either: when the closing has stopped, plus :data:`SETTLE_S`.
 - *approach* runs from the start of the recording to the grasp onset, *lift* to its end.
 
 Onsets are found where a smoothed signal first leaves its resting level by a margin set by its
@@ -22,7 +23,7 @@ import pandas as pd
 from tactile_data.episode import PHASES
 from tactile_data.units import STANDARD_GRAVITY
 
-__all__ = ["SETTLE_S", "FrameChange", "Signals", "segment_phases"]
+__all__ = ["SETTLE_S", "FrameChange", "Signals", "closed_at", "segment_phases"]
 
 SETTLE_S = 0.8  # closing stopped -> lift onset without an IMU: a typical hold before lifting
 SMOOTH_S = 0.05  # detection smoothing of the opening
@@ -30,6 +31,8 @@ FINE_S = 0.03  # light smoothing for walking an onset back
 REST_NS = 300_000_000  # the resting stretch that sets a signal's level and noise
 NOISE_SIGMAS = 5.0
 LIFT_MIN_ACCEL = 0.3  # m/s^2 of upward specific force that count as a lift
+HOLD_REST_NS = 150_000_000  # the start of the hold that sets the finger load's level
+HOLD_BACK_SIGMAS = 3.0  # the walk back to a finger load onset stops this near the (short) hold's level
 
 
 class FrameChange:
@@ -63,6 +66,7 @@ class Signals:
     aperture: tuple[np.ndarray, np.ndarray] | None = None  # (t_ns, value that falls as the hand closes)
     imu: pd.DataFrame | None = None  # the imu table columns
     contact: tuple[np.ndarray, np.ndarray] | None = None  # (t_ns, value that rises with contact)
+    load: tuple[np.ndarray, np.ndarray] | None = None  # (t_ns, finger load: changes as the hand takes the weight)
 
 
 def _smooth(t: np.ndarray, x: np.ndarray, window_s: float = SMOOTH_S) -> np.ndarray:
@@ -76,12 +80,13 @@ def _smooth(t: np.ndarray, x: np.ndarray, window_s: float = SMOOTH_S) -> np.ndar
 
 
 def _departure(t: np.ndarray, x: np.ndarray, rest: np.ndarray, direction: float, *, window_s: float,
-               min_margin: float, from_index: int = 0) -> int | None:
+               min_margin: float, from_index: int = 0, back_sigmas: float = 1.0) -> int | None:
     """Index where a signal leaves its rest level for good.
 
     Found on a smoothing over ``window_s`` (robust to noise), where ``direction * x`` first exceeds
     rest by a noise margin; then walked back on a light smoothing (which shifts the onset less)
-    to its last sample within one noise level of rest. ``rest`` masks the resting samples.
+    to its last sample within ``back_sigmas`` noise levels of rest (more where a short rest
+    leaves its level uncertain). ``rest`` masks the resting samples.
     """
     coarse, fine = _smooth(t, x, window_s), _smooth(t, x, FINE_S)
     y = direction * (coarse - float(np.median(coarse[rest])))
@@ -92,7 +97,7 @@ def _departure(t: np.ndarray, x: np.ndarray, rest: np.ndarray, direction: float,
     i = from_index + int(above[0])
     y_fine = direction * (fine - float(np.median(fine[rest])))
     noise_fine = float(np.std(fine[rest]))
-    while i > from_index and y_fine[i - 1] > noise_fine:
+    while i > from_index and y_fine[i - 1] > back_sigmas * noise_fine:
         i -= 1
     return i
 
@@ -175,6 +180,51 @@ def contact(signal: tuple[np.ndarray, np.ndarray]) -> tuple[int, int] | None:
     return int(t[onset]), int(t[settled])
 
 
+def load_onset(load: tuple[np.ndarray, np.ndarray], after_ns: int) -> int | None:
+    """Returns when the finger load leaves, either way, the level it holds from ``after_ns``
+    (the hand closed) for :data:`HOLD_REST_NS`; ``None`` if it never does or the hold is
+    shorter. The margin is set by the unsmoothed noise of that stretch: a short rest
+    underestimates the noise of a smoothing."""
+    t, x = np.asarray(load[0], np.int64), np.asarray(load[1], float)
+    rest = (t >= after_ns) & (t <= after_ns + HOLD_REST_NS)
+    if rest.sum() < 3:
+        return None
+    start, margin = int(np.searchsorted(t, after_ns)), NOISE_SIGMAS * float(np.std(x[rest]))
+    found = [i for direction in (1.0, -1.0)
+             if (i := _departure(t, x, rest, direction, window_s=SMOOTH_S, min_margin=margin, from_index=start,
+                                 back_sigmas=HOLD_BACK_SIGMAS)) is not None]
+    return int(t[min(found)]) if found else None
+
+
+def closed_at(signals: Signals) -> int | None:
+    """The moment the hand is closed: the fingers have stopped (aperture) and the pressure has
+    settled (contact), whichever comes later, but no later than the lift onset the settle time
+    assumes (fingers stopped + :data:`SETTLE_S`); either signal alone when only one shows it.
+
+    The squeeze after the fingers meet the object barely moves the joints, so the aperture alone
+    says "stopped" while the grip is still building.
+    """
+    stopped = closing(signals.aperture) if signals.aperture is not None else None
+    settled = contact(signals.contact) if signals.contact is not None else None
+    if stopped is None:
+        return None if settled is None else settled[1]
+    if settled is None:
+        return stopped[1]
+    return min(max(stopped[1], settled[1]), stopped[1] + int(SETTLE_S * 1e9))
+
+
+def _lift(signals: Signals, stopped: int) -> tuple[int, str | None]:
+    """The lift onset after the closing stopped, and a note on how it was found (``None``: the IMU)."""
+    if signals.imu is not None and len(signals.imu) and (lift := lift_onset(signals.imu, stopped)) is not None:
+        return lift, None
+    closed = closed_at(signals)
+    if signals.load is not None and closed is not None and (lift := load_onset(signals.load, closed)) is not None:
+        return lift, "phases: no IMU; lift onset from the finger load (strain gauges)"
+    return (min(stopped + int(SETTLE_S * 1e9), signals.end_ns),
+            f"phases: no lift in the IMU{'' if signals.load is None else ' or the finger load'}; "
+            f"lift onset = closing stopped + {SETTLE_S} s")
+
+
 def segment_phases(signals: Signals) -> tuple[dict[str, tuple[int, int]], list[str]]:
     """Returns the phases (empty when they cannot be found) and notes on how they were found."""
     notes: list[str] = []
@@ -186,9 +236,7 @@ def segment_phases(signals: Signals) -> tuple[dict[str, tuple[int, int]], list[s
     if grasp is None:
         return {}, ["phases: neither the aperture nor the tactile signal shows the grasp; no phases"]
     onset, stopped = grasp
-    lift = lift_onset(signals.imu, stopped) if signals.imu is not None and len(signals.imu) else None
-    if lift is None:
-        lift = min(stopped + int(SETTLE_S * 1e9), signals.end_ns)
-        notes.append(f"phases: no lift in the IMU; lift onset = closing stopped + {SETTLE_S} s")
+    lift, how = _lift(signals, stopped)
+    notes += [how] if how else []
     bounds = [signals.start_ns, onset, max(onset, lift), signals.end_ns]
     return {p: (bounds[i], bounds[i + 1]) for i, p in enumerate(PHASES)}, notes

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tactile_data.phases import SETTLE_S, Signals, closing, lift_onset, segment_phases
+from tactile_data.phases import HOLD_REST_NS, SETTLE_S, Signals, closing, load_onset, lift_onset, segment_phases
 
 T0 = 1_000_000_000_000
 RATE = 100.0
@@ -82,3 +82,37 @@ def test_lift_onset_ignores_motion_before_the_grasp():
     early = imu["t_ns"] < T0 + 1.0e9
     imu.loc[early, "linear_acceleration_z"] += 1.0  # a bump during the approach
     assert abs(lift_onset(imu, T0 + 2_300_000_000) - (T0 + 3.5e9)) < 67e6
+
+
+def finger_load(lift_at: float | None, step: float, *, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Summed strain at 100 Hz: the squeeze builds over 1.0-1.6 s, then holds; the lift hands the
+    weight to the fingers over 80 ms (``step``: its change, either sign)."""
+    t = np.arange(0, 6, 1 / RATE)
+    load = 0.8 * min_jerk(t, 1.0, 0.6) + np.random.default_rng(seed).normal(0, 0.007, t.size)
+    if lift_at is not None:
+        load += step * np.clip((t - lift_at) / 0.08, 0, 1)
+    return T0 + (t * 1e9).astype(np.int64), load
+
+
+@pytest.mark.parametrize("step", [0.1, -0.1, 0.5])
+def test_load_onset_finds_the_weight_passing_to_the_fingers(step):
+    t, load = finger_load(2.4, step)
+    found = load_onset((t, load), T0 + int(1.7e9))
+    assert found is not None and abs(found - (T0 + 2.4e9)) < 40e6
+
+
+def test_load_onset_none_when_the_load_stays_or_the_hold_is_too_short():
+    t, load = finger_load(None, 0.0)
+    assert load_onset((t, load), T0 + int(1.7e9)) is None
+    assert load_onset((t, load), int(t[-1]) - HOLD_REST_NS // 2) is None
+
+
+def test_without_imu_the_finger_load_gives_the_lift():
+    displacement, _ = signals(1.0, 3.0)
+    t, load = finger_load(2.6, 0.2)
+    phases, notes = segment_phases(Signals(T0, T0 + 6 * 10**9, displacement, None, None, (t, load)))
+    assert abs(phases["lift"][0] - (T0 + 2.6e9)) < 40e6
+    assert notes == ["phases: no IMU; lift onset from the finger load (strain gauges)"]
+    phases, notes = segment_phases(Signals(T0, T0 + 6 * 10**9, displacement, None, None, finger_load(None, 0.0)))
+    assert phases["lift"][0] == closing(displacement)[1] + int(SETTLE_S * 1e9)
+    assert notes == [f"phases: no lift in the IMU or the finger load; lift onset = closing stopped + {SETTLE_S} s"]
