@@ -25,7 +25,7 @@ from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
 from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
 from tactile_data.episode import REPAIR
-from tactile_data.formats.bulk_decode import Columns, decode_columns
+from tactile_data.formats.bulk_decode import Columns, Decoded, decode_columns
 from tactile_data.schemas import typestore
 
 __all__ = [
@@ -138,7 +138,7 @@ def read_topics(trial: Trial, paths: Sequence[Path],
     """
     rel = bag_name(trial, paths)
     sinks: dict[str, tuple[list[bytes], list[int]]] = {topic: ([], []) for topic in wanted}
-    decoded: dict[str, tuple[list[Columns], int]] = {}
+    decoded: dict[str, Decoded] = {}
     try:
         with AnyReader(list(paths), default_typestore=typestore()) as reader:
             connections = _connections(reader, rel, wanted)
@@ -151,6 +151,7 @@ def read_topics(trial: Trial, paths: Sequence[Path],
             for topic, msgtype in wanted.items():
                 decoded[topic] = decode_columns(sinks[topic][0], msgtype, store, encoding,
                                                 partial(deserialize, typename=msgtype))
+                sinks[topic][0].clear()  # the bytes are decoded: let them go
     except READ_ERRORS as error:
         raise TrialError(f"{rel}: cannot read the bag ({error})") from None
     found: dict[str, TopicMessages] = {}
