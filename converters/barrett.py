@@ -198,13 +198,11 @@ def strain_series(joints: pd.DataFrame) -> list[tuple[np.ndarray, np.ndarray]] |
 
 def finger_load(joints: pd.DataFrame) -> tuple[np.ndarray, np.ndarray] | None:
     """(t_ns, summed strain of the three fingers): it rises as the lift hands the object's weight
-    from the table to the fingers. ``None`` when a finger has no strain reading."""
-    if strain_series(joints) is None:
-        return None
+    from the table to the fingers, at the times every finger has a reading; ``None`` without any."""
     rows = joints[joints["joint"].isin(STRAIN_JOINTS) & joints["effort"].notna()]
     total = rows.groupby("t_ns", sort=True)["effort"].agg(["sum", "count"])
     total = total[total["count"] == len(STRAIN_JOINTS)]
-    return total.index.to_numpy(np.int64), total["sum"].to_numpy(float)
+    return (total.index.to_numpy(np.int64), total["sum"].to_numpy(float)) if len(total) else None
 
 
 def assess(recording: HandRecording, strain: list[tuple[np.ndarray, np.ndarray]], moment: int | None,
