@@ -1,7 +1,8 @@
 """Phase segmentation error against the synthesiser's ground truth.
 
 Synthesises a session, converts it, and prints the error of the automatic grasp onset (onset
-of closing) and lift onset (onset of upward motion) in summary: for the exoskeleton, plus the
+of closing) and lift onset (onset of upward motion) in summary (bias; median, p95 and worst
+absolute error, with the worst trial; missed onsets): for the exoskeleton, plus the
 same with the IMU removed (lift = closing stopped + settle time) and with the displacement
 removed (grasp onset from tactile contact); then for the Barrett and Robotiq hands (joints and
 taxels; the Barrett hand's strain gauges too).
@@ -17,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 import tactile_data as td
 from tactile_data.convert import convert
@@ -25,26 +27,24 @@ from tactile_data.synth.exo import synth_exo_session
 from tactile_data.synth.robotiq import synth_robotiq_session
 
 
-def errors_ms(raw: Path, out: Path) -> dict[str, np.ndarray]:
+def errors_ms(raw: Path, out: Path) -> dict[str, pd.Series]:
+    """Per phase, each trial's onset error in ms (found - true; NaN where none was found)."""
     summary = convert(raw, out, overwrite=True)
     if summary.failed:
         raise SystemExit(summary.failed[0].error)
     truth = json.loads((raw / "ground_truth.json").read_text())["trials"]
     dataset = td.open_dataset(out)
-    result: dict[str, list[float]] = {"grasp": [], "lift": []}
-    for episode_id, gt in truth.items():
-        phases = dataset.episode(episode_id).phases
-        for phase in result:
-            found = phases.get(phase, (np.nan,))[0]
-            result[phase].append((found - gt["phases"][phase][0]) / 1e6)
-    return {k: np.array(v) for k, v in result.items()}
+    found = {episode_id: dataset.episode(episode_id).phases for episode_id in truth}
+    return {phase: pd.Series({e: (found[e].get(phase, (np.nan,))[0] - gt["phases"][phase][0]) / 1e6
+                              for e, gt in truth.items()}) for phase in ("grasp", "lift")}
 
 
-def report(name: str, errors: dict[str, np.ndarray]) -> None:
+def report(name: str, errors: dict[str, pd.Series]) -> None:
     for phase, e in errors.items():
-        a = np.abs(e)
-        print(f"{name:<34}{phase + ' onset':<13} bias {np.nanmean(e):+7.1f} ms | |error| median {np.nanmedian(a):6.1f}"
-              f"  p95 {np.nanpercentile(a, 95):6.1f}  max {np.nanmax(a):6.1f} ms | missed {int(np.isnan(e).sum())}")
+        a = e.abs()
+        worst = f"{a.max():6.1f} ms ({a.idxmax()})" if a.notna().any() else "   n/a"
+        print(f"{name:<34}{phase + ' onset':<13} bias {e.mean():+7.1f} ms | |error| median {a.median():6.1f}"
+              f"  p95 {a.quantile(0.95):6.1f}  max {worst} | missed {int(e.isna().sum())}")
 
 
 def main() -> None:

@@ -5,13 +5,14 @@ Types come from the definitions embedded in the bag; a bag without any (ROS 2 sq
 recorded before Iron) is read with our typestore (ROS 2 Humble plus the ``.msg`` files of
 ``schemas/``). A message's time is its ``header.stamp`` when set (non-zero), else the time the
 bag received it. The wanted topics are read in one pass; their messages are decoded in bulk.
+Whatever rosbags raises on a damaged or foreign file becomes one :class:`TrialError` naming it.
 """
 
 from __future__ import annotations
 
 import re
-
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -27,6 +28,7 @@ from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
 from tactile_data.episode import REPAIR
 from tactile_data.formats.bulk_decode import Columns, Decoded, decode_columns
 from tactile_data.schemas import typestore
+from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 
 __all__ = [
     "JOINT_STATE",
@@ -35,6 +37,7 @@ __all__ = [
     "bag_types",
     "find_bag",
     "joint_frame",
+    "open_bag",
     "read_topics",
     "topics_for",
 ]
@@ -44,8 +47,9 @@ ROS1_SUFFIX = ".bag"
 SPLIT_BAG = re.compile(r"_\d+$")  # the <name>_<k> stems of a split ROS1 recording
 MCAP_SUFFIX = ".mcap"
 ROS2_METADATA = "metadata.yaml"
+ROS2_STORAGE = (".db3", MCAP_SUFFIX)  # rosbag2 names them <folder>.db3 or <folder>_<k>.db3 (or .mcap)
 NS_PER_S = 1_000_000_000
-READ_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, OSError)  # a bag rosbags cannot read
+READ_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, OSError)  # errors whose words are meant for users
 
 
 @dataclass
@@ -71,7 +75,8 @@ def find_bag(trial_dir: Path) -> list[Path]:
 
     Every ROS1 ``.bag`` of the folder (split bags ``<name>_<k>.bag`` read as one recording;
     ``*.orig.bag`` backups of ``rosbag reindex`` ignored); else the first ROS 2 bag folder
-    (``*/metadata.yaml``); else the first ``.mcap`` file. Hidden names are ignored.
+    (``*/metadata.yaml``, or storage files named after the folder, whose missing metadata
+    :func:`open_bag` reports); else the first ``.mcap`` file. Hidden names are ignored.
 
     Raises:
         TrialError: Several ROS1 bags that are not the parts of one split recording.
@@ -86,9 +91,15 @@ def find_bag(trial_dir: Path) -> list[Path]:
                          "(a split recording is <name>_<k>.bag)")
     if ros1:
         return ros1
-    ros2 = [p for p in entries if (p / ROS2_METADATA).is_file()] + [
+    ros2 = [p for p in entries if (p / ROS2_METADATA).is_file() or _holds_ros2_storage(p)] + [
         p for p in entries if p.suffix == MCAP_SUFFIX and p.is_file()]
     return ros2[:1]
+
+
+def _holds_ros2_storage(folder: Path) -> bool:
+    """Whether a folder holds rosbag2 storage files named after it: a ROS 2 bag folder."""
+    return folder.is_dir() and any(p.suffix in ROS2_STORAGE and folder.name in (p.stem, SPLIT_BAG.sub("", p.stem))
+                                   for p in folder.iterdir())
 
 
 def bag_name(trial: Trial, paths: Sequence[Path]) -> str:
@@ -96,28 +107,73 @@ def bag_name(trial: Trial, paths: Sequence[Path]) -> str:
     return trial.rel(", ".join(p.name for p in paths))
 
 
-def bag_types(paths: Sequence[Path]) -> dict[str, str] | None:
-    """Returns topic -> message type from a bag's connection list (no message is read), or
-    ``None`` when the bag cannot be opened."""
+def _kind(path: Path) -> str:
+    """What a bag path is, as errors say it."""
+    if path.is_dir():
+        return "ROS 2 bag"
+    return "MCAP bag" if path.suffix == MCAP_SUFFIX else "ROS1 bag"
+
+
+def _reason(error: Exception, trial_dir: Path) -> str:
+    """An error of rosbags in one line, paths shown from the trial folder; the class is named
+    where rosbags lets a Python error through on foreign bytes (struct.error, AssertionError ...)."""
+    if isinstance(error, UnicodeDecodeError):  # what random bytes usually give
+        return "bytes that should be text are not UTF-8"
+    text = (str(error).splitlines() or [""])[0].replace(str(trial_dir), trial_dir.name)
+    return text if isinstance(error, READ_ERRORS) else f"{type(error).__name__}: {text}".removesuffix(": ")
+
+
+@contextmanager
+def open_bag(paths: Sequence[Path], rel: str) -> Iterator[AnyReader]:
+    """Opens a bag (as :func:`find_bag` returns it) with AnyReader and our typestore.
+
+    Raises:
+        TrialError: ``rel: cannot read the bag (...)``: a ROS 2 bag folder without metadata.yaml,
+            or anything rosbags raises while the bag is open (damaged or foreign bytes, garbage
+            metadata).
+    """
+    if paths[0].is_dir() and not (paths[0] / ROS2_METADATA).is_file():
+        raise TrialError(f"{rel}: cannot read the bag (a ROS 2 bag folder without {ROS2_METADATA}; "
+                         "`ros2 bag reindex` rebuilds it)")
     try:
         with AnyReader(list(paths), default_typestore=typestore()) as reader:
-            return {c.topic: c.msgtype for c in reader.connections}
-    except READ_ERRORS:
-        return None
+            yield reader
+    except TrialError:
+        raise
+    except Exception as error:  # noqa: BLE001 - on foreign bytes rosbags raises whatever its parsers meet
+        raise TrialError(f"{rel}: cannot read the bag (not a readable {_kind(paths[0])}: "
+                         f"{_reason(error, paths[0].parent)})") from None
+
+
+def bag_types(paths: Sequence[Path], rel: str) -> dict[str, str]:
+    """Returns topic -> message type from a bag's connection list (no message is read).
+
+    Raises:
+        TrialError: The bag cannot be opened (:func:`open_bag`).
+    """
+    with open_bag(paths, rel) as reader:
+        return {c.topic: c.msgtype for c in reader.connections}
 
 
 def topics_for(trial: Trial, defaults: Mapping[str, str], options: ConvertOptions | None) -> dict[str, str]:
     """Returns stream -> topic: a source's defaults with the ``--topic NAME=TOPIC`` overrides.
 
     Raises:
-        TrialError: An override names a stream the source does not read.
+        TrialError: An override names a stream the source does not read, or gives two streams
+            one topic.
     """
     overrides = options.topics if options is not None else {}
     unknown = sorted(set(overrides) - set(defaults))
     if unknown:
         raise TrialError(f"{trial.episode_id}: --topic names unknown stream {unknown[0]!r} "
                          f"(this source reads {', '.join(defaults)})")
-    return {stream: overrides.get(stream, topic) for stream, topic in defaults.items()}
+    topics = {stream: overrides.get(stream, topic) for stream, topic in defaults.items()}
+    streams = list(topics)
+    shared = next(((a, b) for i, a in enumerate(streams) for b in streams[i + 1:] if topics[a] == topics[b]), None)
+    if shared:
+        raise TrialError(f"{trial.episode_id}: --topic gives {shared[0]} and {shared[1]} one topic, "
+                         f"{topics[shared[0]]}; each stream needs its own")
+    return topics
 
 
 def read_topics(trial: Trial, paths: Sequence[Path],
@@ -125,7 +181,8 @@ def read_topics(trial: Trial, paths: Sequence[Path],
     """Reads some topics of a bag in one pass; returns them by topic and report lines.
 
     The messages of each topic are decoded in bulk (:mod:`tactile_data.formats.bulk_decode`);
-    messages that rosbags cannot deserialise are counted, reported and left out.
+    messages that rosbags cannot deserialise, and those whose time jumps far from both
+    neighbours (:func:`~tactile_data.stamps.jump_outliers`), are counted, reported and left out.
 
     Args:
         trial: The trial (for error messages).
@@ -133,27 +190,24 @@ def read_topics(trial: Trial, paths: Sequence[Path],
         wanted: Topic -> the message type it must have (one with a ``header``).
 
     Raises:
-        TrialError: The bag cannot be read; a topic is missing, empty, of another type, or of a
-            type that neither the bag nor ``schemas/`` defines.
+        TrialError: The bag cannot be read (:func:`open_bag`); a topic is missing, empty, of
+            another type, or of a type that neither the bag nor ``schemas/`` defines.
     """
     rel = bag_name(trial, paths)
     sinks: dict[str, tuple[list[bytes], list[int]]] = {topic: ([], []) for topic in wanted}
+    with open_bag(paths, rel) as reader:
+        connections = _connections(reader, rel, wanted)
+        for connection, t_ns, raw in reader.messages(connections):  # the hot loop: kept lean
+            raws, received = sinks[connection.topic]
+            raws.append(raw)
+            received.append(t_ns)
+        store, is2 = reader.typestore, reader.is2  # its deserialisers raise SerdeError, which decode_columns counts
+    encoding, deserialize = ("cdr", store.deserialize_cdr) if is2 else ("ros1", store.deserialize_ros1)
     decoded: dict[str, Decoded] = {}
-    try:
-        with AnyReader(list(paths), default_typestore=typestore()) as reader:
-            connections = _connections(reader, rel, wanted)
-            for connection, t_ns, raw in reader.messages(connections):  # the hot loop: kept lean
-                raws, received = sinks[connection.topic]
-                raws.append(raw)
-                received.append(t_ns)
-            store = reader.typestore  # its deserialisers raise SerdeError, which decode_columns counts
-            encoding, deserialize = ("cdr", store.deserialize_cdr) if reader.is2 else ("ros1", store.deserialize_ros1)
-            for topic, msgtype in wanted.items():
-                decoded[topic] = decode_columns(sinks[topic][0], msgtype, store, encoding,
-                                                partial(deserialize, typename=msgtype))
-                sinks[topic][0].clear()  # the bytes are decoded: let them go
-    except READ_ERRORS as error:
-        raise TrialError(f"{rel}: cannot read the bag ({error})") from None
+    for topic, msgtype in wanted.items():
+        decoded[topic] = decode_columns(sinks[topic][0], msgtype, store, encoding,
+                                        partial(deserialize, typename=msgtype))
+        sinks[topic][0].clear()  # the bytes are decoded: let them go
     found: dict[str, TopicMessages] = {}
     notes = []
     for topic, msgtype in wanted.items():
@@ -164,28 +218,53 @@ def read_topics(trial: Trial, paths: Sequence[Path],
                          f"deserialised; left out {REPAIR}")
         if not groups:
             raise TrialError(f"{rel}: topic {topic} holds no {'readable ' if unreadable else ''}messages")
-        found[topic], moved = _in_time_order(topic, msgtype, groups, received)
-        notes.append(f"{topic}: {len(found[topic].t_ns)} messages")
-        if moved:
-            notes.append(f"{paths[0].name}: {topic} time stamps were not in order; sorted {REPAIR}")
+        found[topic], time_notes = _in_time_order(paths[0].name, topic, msgtype, groups, received)
+        notes += [f"{topic}: {len(found[topic].t_ns)} messages", *time_notes]
     return found, notes
 
 
-def _in_time_order(topic: str, msgtype: str, groups: list[Columns],
-                   received: np.ndarray) -> tuple[TopicMessages, bool]:
-    """The messages of a topic on their times (``header.stamp`` where set, non-zero; else the
-    bag's receive time) in time order, and whether they had to be sorted."""
-    kept = np.sort(np.concatenate([g.index for g in groups]))  # bag order, unreadable messages left out
+def _in_time_order(bag: str, topic: str, msgtype: str, groups: list[Columns],
+                   received: np.ndarray) -> tuple[TopicMessages, list[str]]:
+    """The messages of a topic of the bag file ``bag`` in time order (:func:`_time_order`) and
+    report lines."""
+    decoded = np.sort(np.concatenate([g.index for g in groups]))  # bag order, unreadable messages left out
+    times = _message_times(groups, received)[decoded]
+    order, notes = _time_order(times, f"{bag}: {topic}")
+    position = np.full(len(received), -1, np.int64)  # bag index -> position in time order; -1: left out
+    position[decoded[order]] = np.arange(len(order))
+    regrouped = [_moved(g, position) for g in groups]
+    return TopicMessages(topic, msgtype, times[order], [g for g in regrouped if len(g.index)]), notes
+
+
+def _message_times(groups: list[Columns], received: np.ndarray) -> np.ndarray:
+    """Each message's time by bag index: ``header.stamp`` where set (non-zero), else the bag's
+    receive time."""
     stamped = np.zeros(len(received), np.int64)
     for g in groups:
         stamp = g.message.header.stamp
         stamped[g.index] = np.asarray(stamp.sec, np.int64) * NS_PER_S + np.asarray(stamp.nanosec, np.int64)
-    times = np.where(stamped != 0, stamped, received)[kept]
-    order = np.argsort(times, kind="stable")
-    position = np.empty(len(received), np.int64)
-    position[kept[order]] = np.arange(len(kept))
-    regrouped = [Columns(position[g.index], g.message) for g in groups]
-    return TopicMessages(topic, msgtype, times[order], regrouped), bool(np.any(np.diff(times) < 0))
+    return np.where(stamped != 0, stamped, received)
+
+
+def _time_order(times: np.ndarray, name: str) -> tuple[np.ndarray, list[str]]:
+    """Which of the messages (times in bag order) to keep, in time order, and report lines. A time
+    that jumps far from both neighbours is a glitch, not a sample time: its message is left out."""
+    jumps = jump_outliers(times)
+    order = np.flatnonzero(~jumps)
+    notes = [f"{name}: {int(jumps.sum())} of {len(times)} time stamps more than {MAX_JUMP_NS / NS_PER_S:g} s from "
+             f"both neighbours; dropped {REPAIR}"] if jumps.any() else []
+    if np.any(np.diff(times[order]) < 0):
+        order = order[np.argsort(times[order], kind="stable")]
+        notes.append(f"{name} time stamps were not in order; sorted {REPAIR}")
+    return order, notes
+
+
+def _moved(group: Columns, position: np.ndarray) -> Columns:
+    """A group of messages at their positions in time order, those left out (-1) taken away."""
+    kept = position[group.index] >= 0
+    if not kept.all():
+        group = group.take(kept)
+    return Columns(position[group.index], group.message)
 
 
 def _connections(reader: AnyReader, rel: str, wanted: Mapping[str, str]) -> list[Any]:

@@ -33,28 +33,27 @@ from tactile_data.converters.bags import (
     JOINT_STATE,
     TopicMessages,
     bag_name,
-    bag_types,
     find_bag,
     joint_frame,
     read_topics,
     topics_for,
 )
 from tactile_data.converters.hands import (
-    PADS_NAME,
+    HANDS,
     POSITION_PREFIX,
     HandRecording,
     PadSeries,
     episode_signals,
+    hand_of,
     ignored_bag_note,
     joint_rows,
     listing,
     numeric_columns,
     recording_signals,
-    set_phases,
     taxel_frame,
     time_order,
 )
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, read_csv, read_times
+from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, read_csv, read_times, set_phases
 from tactile_data.episode import Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.frames import DEFAULT_SIZE
@@ -63,9 +62,9 @@ from tactile_data.phases import Signals, closed_at
 __all__ = ["SOURCE", "angle_class", "closed_at", "convert_trial", "detect", "phase_signals"]
 
 SOURCE = "barrett"
-CSV_NAME = "barrett.csv"
-TACTILE_ARRAY = "bhand_controller/msg/TactileArray"
-DEFAULT_TOPICS = {"taxels": "/bhand_node/tact_array", "joints": "/joint_states"}
+CSV_NAME = HANDS[SOURCE].csv
+TACTILE_ARRAY = HANDS[SOURCE].taxel_type
+DEFAULT_TOPICS = {"taxels": HANDS[SOURCE].taxel_topic, "joints": "/joint_states"}
 FINGERS = ("finger1", "finger2", "finger3")
 PALM = "palm"
 ROWS, COLS = 3, 8
@@ -79,21 +78,12 @@ ANGLE_CLASSES = 36
 
 def detect(trial_dir: Path) -> bool:
     """Tells whether a folder is a Barrett trial: ``barrett.csv``, or a bag with a TactileArray
-    topic (its connection list is all that is read). A bag that cannot be opened is claimed
-    too, unless ``pads.json`` makes the folder a Robotiq trial, so that converting it names the
-    problem."""
-    if (trial_dir / CSV_NAME).is_file():
-        return True
-    try:
-        paths = find_bag(trial_dir)
-    except TrialError:  # several bags: claimed, so that converting it names the problem
-        return not (trial_dir / PADS_NAME).exists()
-    if not paths:
-        return False
-    types = bag_types(paths)
-    if types is None:
-        return not (trial_dir / PADS_NAME).exists()
-    return TACTILE_ARRAY in types.values()
+    topic (:func:`~tactile_data.converters.hands.hand_of`).
+
+    Raises:
+        TrialError: The bag cannot be read, or fits neither hand.
+    """
+    return hand_of(trial_dir) == SOURCE
 
 
 def _cells(rel: str, pad: str, data: TopicMessages) -> np.ndarray:

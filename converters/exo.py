@@ -3,45 +3,81 @@ IMU and a displacement sensor.
 
 Only ``tactip_0.<video>`` is required; every other stream is optional and its absence is
 reported. Frames are streamed: decoded (or passed through, for MJPEG), preprocessed and written
-one at a time.
+one at a time, in time order: a frame log whose times go backwards is sorted as frames stream
+(holding back at most :data:`MAX_REORDER_FRAMES`; further out of order, the trial fails) and
+reported, and a frame whose logged time jumps far from both neighbours is dropped and reported.
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, read_csv, read_manual_phases, read_times
+from tactile_data.converters.trial import (
+    ConvertOptions,
+    Trial,
+    TrialError,
+    read_csv,
+    read_times,
+    set_phases,
+    time_outliers,
+)
 from tactile_data.converters.video import VIDEO_SUFFIXES, VideoError, VideoInfo, iter_frames, probe
 from tactile_data.converters.witmotion import ImuError, parse_imu_bin, parse_imu_text, read_times_csv
 from tactile_data.episode import LOSS, REPAIR, Episode
 from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord
 from tactile_data.frames import DEFAULT_SIZE, preprocess
-from tactile_data.phases import FrameChange, Signals, segment_phases
+from tactile_data.phases import FrameChange, Signals
 
-__all__ = ["SOURCE", "convert_trial", "detect", "phase_signals"]
+__all__ = ["MAX_REORDER_FRAMES", "SOURCE", "convert_trial", "detect", "phase_signals"]
 
 SOURCE = "exo"
 MAX_CAMERAS = 8
 DEFAULT_FPS = 30.0  # the paper's rate, for a container that states none
+IMU_TEXT = ("imu.txt", "imu.csv")
+# Frames a frame log may list out of time order that are held back (JPEG and ML-ready pixels,
+# some 100 kB each at 720p) to pass them on in time order; a log further out of order fails.
+MAX_REORDER_FRAMES = 64
 
 
-def video_of(trial_dir: Path, camera: int) -> Path | None:
-    """Returns ``tactip_<camera>.<video suffix>`` of a trial, if there is one."""
-    return next((p for s in VIDEO_SUFFIXES if (p := trial_dir / f"tactip_{camera}{s}").exists()), None)
+def video_of(trial: Trial, camera: int) -> Path | None:
+    """Returns ``tactip_<camera>.<video suffix>`` of a trial, if there is one.
+
+    Raises:
+        TrialError: Two videos for the camera, or one that is not a regular file.
+    """
+    return trial.find_one([f"tactip_{camera}{s}" for s in VIDEO_SUFFIXES], f"tactip_{camera}", max_bytes=None)
 
 
 def detect(trial_dir: Path) -> bool:
     """Tells whether a folder is an exoskeleton trial."""
-    return video_of(trial_dir, 0) is not None
+    return any((trial_dir / f"tactip_0{s}").exists() for s in VIDEO_SUFFIXES)
 
 
-def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | None, str]:
-    """Returns the IMU samples (or ``None``) and a report line.
+def read_offset_times(trial: Trial) -> tuple[np.ndarray, np.ndarray] | None:
+    """Returns ``imu.bin.times.csv`` (byte offsets and host times), or ``None`` without one.
+
+    Raises:
+        TrialError: The file is not a table of increasing offsets and times.
+    """
+    path = trial.find("imu.bin.times.csv")
+    if path is None:
+        return None
+    try:
+        return read_times_csv(path)
+    except ImuError as error:
+        raise TrialError(f"{trial.rel(path.name)}: {error}") from None
+
+
+def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | None, list[str]]:
+    """Returns the IMU samples (or ``None``) and report lines.
+
+    ``imu.bin`` wins over a text export beside it (which is reported as not read).
 
     Args:
         trial: The trial.
@@ -49,34 +85,28 @@ def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | No
             origin of rate-timed samples.
 
     Raises:
-        TrialError: An IMU file exists but yields no samples.
+        TrialError: An IMU file exists but yields no samples, or two text exports are there.
     """
-    rate = trial.meta.get("imu_rate_hz")
-    rate = None if rate is None else float(rate)
-    binary = trial.path / "imu.bin"
-    text = next((p for n in ("imu.txt", "imu.csv") if (p := trial.path / n).exists()), None)
-    if not binary.exists() and text is None:
-        return None, "imu: absent"
-    times_path = trial.path / "imu.bin.times.csv"
-    source = binary if binary.exists() else text
-    assert source is not None
+    binary, text = trial.find("imu.bin"), trial.find_one(IMU_TEXT, "the IMU text export")
+    source = binary or text
+    if source is None:
+        return None, ["imu: absent"]
+    notes = [f"{text.name}: not read, imu.bin is the IMU recording {REPAIR}"] if binary and text else []
     try:
         if source is binary:
-            try:
-                times = read_times_csv(times_path) if times_path.exists() else None
-            except ImuError as error:
-                raise TrialError(f"{trial.rel(times_path.name)}: {error}") from None
-            df, report = parse_imu_bin(binary.read_bytes(), offset_times=times, start_time_ns=start_time_ns,
-                                       rate_hz=rate)
+            df, report = parse_imu_bin(binary.read_bytes(), offset_times=read_offset_times(trial),
+                                       start_time_ns=start_time_ns, rate_hz=trial.imu_rate_hz)
         else:
-            df, report = parse_imu_text(source, start_time_ns=start_time_ns, rate_hz=rate)
+            df, report = parse_imu_text(source, start_time_ns=start_time_ns, rate_hz=trial.imu_rate_hz)
     except ImuError as error:
         raise TrialError(f"{trial.rel(source.name)}: {error}") from None
     lost = report.bad_checksum + report.skipped_bytes + report.bad_rows > 0
     line = f"{source.name}: {report.summary()}" + (f" {LOSS}" if lost else "")
+    if report.outlier_stamps and not lost:
+        line += f" {REPAIR}"
     if report.timing in ("chip time", "host time") and start_time_ns is None:
         line += f"; {report.timing} stamps taken as UTC (no start_time_ns to place them on the host clock) {REPAIR}"
-    return df, line
+    return df, [line, *notes]
 
 
 def read_displacement(trial: Trial) -> tuple[pd.DataFrame | None, list[str]]:
@@ -85,25 +115,118 @@ def read_displacement(trial: Trial) -> tuple[pd.DataFrame | None, list[str]]:
     Raises:
         TrialError: The file lacks its columns or holds values that are not numbers.
     """
-    path = trial.path / "displacement.csv"
-    if not path.exists():
+    path = trial.find("displacement.csv")
+    if path is None:
         return None, ["displacement: absent"]
     rel = trial.rel(path.name)
     raw = read_csv(path, rel)
+    empty = [f"{path.name}: holds no samples; treated as absent {LOSS}"]
     if raw is None or raw.empty:
-        return None, [f"{path.name}: holds no samples; treated as absent {LOSS}"]
+        return None, empty
     if "mm" not in raw:
         raise TrialError(f"{rel}: no mm column (has {', '.join(map(str, raw.columns))})")
     t = read_times(raw, rel)
-    mm = pd.to_numeric(raw["mm"], errors="coerce").to_numpy(float)
-    if np.isnan(mm).any():
-        raise TrialError(f"{rel}: {int(np.isnan(mm).sum())} of {len(mm)} mm values are not numbers")
-    notes = [f"{path.name}: {len(t)} samples"]
+    numbers = pd.to_numeric(raw["mm"], errors="coerce")
+    garbage = int((numbers.isna() & raw["mm"].notna()).sum())
+    if garbage:
+        raise TrialError(f"{rel}: {garbage} of {len(numbers)} mm values are not numbers")
+    mm = numbers.to_numpy(float)
+    outliers, notes = time_outliers(t, path.name)
+    finite = np.isfinite(mm)
+    if not finite.all():
+        line = int(np.argmin(finite)) + 2
+        notes.append(f"{path.name}: {int((~finite).sum())} mm values are missing or not finite (the first on "
+                     f"line {line}); dropped {LOSS}")
+    keep = finite & ~outliers
+    t, mm = t[keep], mm[keep]
+    if not len(t):
+        return None, [*notes, *empty]
+    notes.insert(0, f"{path.name}: {len(t)} samples")
     if np.any(np.diff(t) < 0):
         order = np.argsort(t, kind="stable")
         t, mm = t[order], mm[order]
         notes.append(f"{path.name}: time stamps were not in order; sorted {REPAIR}")
     return pd.DataFrame({"t_ns": t, "gripper_opening": mm / 1000.0}), notes
+
+
+@dataclass(frozen=True)
+class FrameLog:
+    """A camera's frame log (``tactip_<k>.frames.csv``).
+
+    Attributes:
+        t_ns: The time of each frame, by frame number.
+        outlier: The frames whose time jumps far from both neighbours (dropped).
+        order: The other frames' numbers in time order (stable: equal times keep frame order).
+        notes: Report lines on the log.
+    """
+
+    t_ns: np.ndarray
+    outlier: np.ndarray
+    order: np.ndarray
+    notes: list[str]
+
+
+def held_back(order: np.ndarray) -> int:
+    """The most frames waiting at once when frames arrive by increasing number and leave in
+    ``order``: the k-th to leave waits until frame ``max(order[:k + 1])`` has arrived."""
+    arrived = np.sort(order)
+    left = np.searchsorted(np.maximum.accumulate(order), arrived, side="right")
+    return int((np.arange(1, len(order) + 1) - left).max(initial=0))
+
+
+def read_frame_log(trial: Trial, stream: str) -> FrameLog | None:
+    """Reads a camera's frame log (``None`` without one).
+
+    Time stamp outliers are dropped; frames whose times go backwards are passed on in time order
+    (at most :data:`MAX_REORDER_FRAMES` held back); frames sharing a time keep their order. Each
+    is reported as a repair.
+
+    Raises:
+        TrialError: Not a ``frame,t_ns`` table counting frames 0, 1, 2, ...; or frames so far out
+            of time order that more than :data:`MAX_REORDER_FRAMES` would be held back.
+    """
+    path = trial.find(f"{stream}.frames.csv")
+    if path is None:
+        return None
+    rel = trial.rel(path.name)
+    df = read_csv(path, rel)
+    if df is None or "frame" not in df:
+        raise TrialError(f"{rel}: needs the columns frame,t_ns")
+    t = read_times(df, rel)
+    frames = df["frame"].to_numpy()
+    if not np.array_equal(frames, np.arange(len(frames))):
+        raise TrialError(f"{rel}: frame column must count 0, 1, 2, ... in order")
+    outlier, notes = time_outliers(t, path.name)
+    kept = np.flatnonzero(~outlier)
+    order = kept[np.argsort(t[kept], kind="stable")]
+    back = kept[1:][np.diff(t[kept]) < 0]
+    if len(back):
+        first, depth = int(back[0]), held_back(order)
+        if depth > MAX_REORDER_FRAMES:
+            raise TrialError(f"{rel}: the time of frame {first} goes backwards, and frames are too far out of "
+                             f"time order to sort ({depth} held back, at most {MAX_REORDER_FRAMES})")
+        notes.append(f"{path.name}: {len(back)} frames' times go backwards (the first: frame {first}); frames "
+                     f"passed on in time order {REPAIR}")
+    shared = order[1:][np.diff(t[order]) == 0]
+    if len(shared):
+        notes.append(f"{path.name}: {len(shared)} frames share the time of another (the first: frame "
+                     f"{int(shared.min())}); kept in frame order {REPAIR}")
+    return FrameLog(t, outlier, order, notes)
+
+
+def in_time_order(records: Iterable[FrameRecord], order: np.ndarray) -> Iterator[FrameRecord]:
+    """Passes on frames that arrive by increasing number (only frames of ``order``, some maybe
+    missing) in ``order``, holding each back only until the frames before it in time are through."""
+    ready = np.maximum.accumulate(order)
+    held: dict[int, FrameRecord] = {}
+    k = 0
+    for record in records:
+        held[record.index] = record
+        while k < len(order) and ready[k] <= record.index:
+            if (frame := held.pop(int(order[k]), None)) is not None:
+                yield frame
+            k += 1
+    yield from (frame for i in order[k:] if (frame := held.pop(int(i), None)) is not None)
 
 
 class Camera:
@@ -116,39 +239,40 @@ class Camera:
             self.info: VideoInfo = probe(path)
         except VideoError as error:
             raise TrialError(f"{self.rel}: {error}") from None
-        self.times = self._frame_log()
+        self.log = read_frame_log(trial, self.stream)
         self.decoded = 0
         self.untimed = 0
+        self.dropped = 0
         self.corrupt = 0
-
-    def _frame_log(self) -> np.ndarray | None:
-        log = self.trial.path / f"{self.stream}.frames.csv"
-        if not log.exists():
-            return None
-        rel = self.trial.rel(log.name)
-        df = read_csv(log, rel)
-        if df is None or "frame" not in df:
-            raise TrialError(f"{rel}: needs the columns frame,t_ns")
-        t = read_times(df, rel)
-        frames = df["frame"].to_numpy()
-        if not np.array_equal(frames, np.arange(len(frames))):
-            raise TrialError(f"{rel}: frame column must count 0, 1, 2, ... in order")
-        return t
 
     @property
     def fps(self) -> float:
         return self.info.fps if self.info.fps > 0 else DEFAULT_FPS
 
+    @property
+    def first_ns(self) -> int | None:
+        """The earliest time in the frame log (``None`` without one)."""
+        return None if self.log is None or not len(self.log.order) else int(self.log.t_ns[self.log.order[0]])
+
     def frames(self, start_ns: int, size: int) -> Iterator[FrameRecord]:
-        """Yields the frames that decode, timed by the frame log or by ``start_ns + i / fps``."""
+        """Yields the frames that decode in time order, timed by the frame log or by
+        ``start_ns + i / fps``."""
+        records = self._decode(start_ns, size)
+        return records if self.log is None else in_time_order(records, self.log.order)
+
+    def _decode(self, start_ns: int, size: int) -> Iterator[FrameRecord]:
+        """Yields the frames that decode and have a time, by frame number; counts the others."""
+        log = self.log
         for i, frame in enumerate(iter_frames(self.info, size=size)):
             if frame is None:
                 self.corrupt += 1
-            elif self.times is not None and i >= len(self.times):
+            elif log is not None and i >= len(log.t_ns):
                 self.untimed += 1  # more frames than the log lists: counted, checked at the end
+            elif log is not None and log.outlier[i]:
+                self.dropped += 1  # its time is an outlier: reported with the log
             else:
                 self.decoded += 1
-                t = int(self.times[i]) if self.times is not None else start_ns + round(i * 1e9 / self.fps)
+                t = int(log.t_ns[i]) if log is not None else start_ns + round(i * 1e9 / self.fps)
                 yield FrameRecord(self.stream, i, t, frame[0], frame[1])
 
     def check(self) -> list[str]:
@@ -158,15 +282,16 @@ class Camera:
             TrialError: No frame decodes; or fewer (or more) frames decode than listed and the
                 trial is not marked interrupted.
         """
-        decoded = self.decoded + self.untimed
+        decoded = self.decoded + self.untimed + self.dropped
         if decoded == 0:
             raise TrialError(f"{self.rel}: no frame decodes")
-        notes = [f"{self.stream}: {self.decoded} frames, {self.info.width}x{self.info.height} {self.info.codec}"]
-        if self.times is None and self.info.fps <= 0:
+        notes = [f"{self.stream}: {self.decoded} frames, {self.info.width}x{self.info.height} {self.info.codec}",
+                 *(self.log.notes if self.log is not None else [])]
+        if self.log is None and self.info.fps <= 0:
             notes.append(f"{self.name}: the container gives no frame rate; assumed {DEFAULT_FPS} fps {REPAIR}")
         if self.corrupt:
             notes.append(f"{self.name}: {self.corrupt} frames failed to decode and were dropped {LOSS}")
-        expected = {"frame log": None if self.times is None else len(self.times), "container": self.info.frame_count}
+        expected = {"frame log": None if self.log is None else len(self.log.t_ns), "container": self.info.frame_count}
         for what, count in expected.items():
             if count is None or count == decoded:
                 continue
@@ -203,12 +328,12 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
     Raises:
         TrialError: A stream is unreadable or the frames do not match their log.
     """
-    cameras = [Camera(trial, k, path) for k in range(MAX_CAMERAS) if (path := video_of(trial.path, k))]
-    logged = [int(c.times[0]) for c in cameras if c.times is not None and len(c.times)]
+    cameras = [Camera(trial, k, path) for k in range(MAX_CAMERAS) if (path := video_of(trial, k))]
+    logged = [c.first_ns for c in cameras if c.first_ns is not None]
     start_ns = trial.start_time_ns if trial.start_time_ns is not None else min(logged, default=None)
-    imu, imu_note = read_imu(trial, start_ns)
+    imu, imu_notes = read_imu(trial, start_ns)
     displacement, report = read_displacement(trial)
-    report = [imu_note, *report] + (["tactip_1: absent"] if len(cameras) == 1 else [])
+    report = [*imu_notes, *report] + (["tactip_1: absent"] if len(cameras) == 1 else [])
     if start_ns is None:
         others = [int(df["t_ns"].iloc[0]) for df in (imu, displacement) if df is not None and len(df)]
         start_ns = min(others, default=0)
@@ -230,13 +355,7 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
         episode_id=trial.episode_id, source=SOURCE, object=trial.object, label=trial.label, meta=dict(trial.meta),
         report=report,
     )
-    manual = read_manual_phases(trial)
-    if manual is not None:
-        episode.phases, episode.phases_method = manual, "manual"
-    else:
-        times = [t for st in writer.stats.values() for t in (st.first_ns, st.last_ns) if t is not None]
-        aperture = None if displacement is None else (displacement["t_ns"].to_numpy(), displacement["gripper_opening"].to_numpy())
-        episode.phases, notes = segment_phases(Signals(min(times), max(times), aperture, imu, change.signal()))
-        episode.phases_method = "auto" if episode.phases else None
-        report += notes
+    times = [t for st in writer.stats.values() for t in (st.first_ns, st.last_ns) if t is not None]
+    aperture = None if displacement is None else (displacement["t_ns"].to_numpy(), displacement["gripper_opening"].to_numpy())
+    set_phases(episode, trial, Signals(min(times), max(times), aperture, imu, change.signal()))
     return episode

@@ -1,22 +1,26 @@
-"""What the Barrett and Robotiq hand sources share: pads and joints as streams, and phases.
+"""What the Barrett and Robotiq hand sources share: telling them apart, pads and joints as
+streams, and phases.
 
-A hand's aperture is minus the mean position of its flexion joints, its contact signal the summed
-taxels; ``phases.json`` wins over segmentation.
+A trial's hand is told by its files (:data:`HANDS`); a bag that fits neither hand is an error
+that says what it holds and what each hand expects. A hand's aperture is minus the mean position
+of its flexion joints, its contact signal the summed taxels; ``phases.json`` wins over
+segmentation.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import find_bag
-from tactile_data.converters.trial import Trial, TrialError, read_manual_phases
+from tactile_data.converters.bags import bag_name, bag_types, find_bag
+from tactile_data.converters.trial import Trial, TrialError, time_outliers
 from tactile_data.episode import REPAIR, Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
-from tactile_data.phases import Signals, segment_phases
+from tactile_data.phases import Signals
 
 PADS_NAME = "pads.json"  # the pad layouts of a Robotiq trial (its mark among hand trials)
 POSITION_PREFIX = "pos_"
@@ -25,6 +29,22 @@ TAXEL_COLUMNS = ["t_ns", "pad", "rows", "cols", "values"]
 JOINT_COLUMNS = ["t_ns", "joint", "position", "velocity", "effort"]
 Flexion = Callable[[pd.DataFrame], list[str]]  # a hand's closing joints among those of a joints stream
 Load = Callable[[pd.DataFrame], tuple[np.ndarray, np.ndarray] | None]  # a hand's finger load from its joints
+
+
+class HandMarks(NamedTuple):
+    """What marks a hand's trial: its CSV table, or a bag with its taxel type (on any topic;
+    ``taxel_topic`` is the default), with pads.json where ``needs_pads``."""
+
+    csv: str
+    taxel_type: str
+    taxel_topic: str
+    needs_pads: bool
+
+
+HANDS = {  # in the order detection tries them (CONTRACT §3)
+    "barrett": HandMarks("barrett.csv", "bhand_controller/msg/TactileArray", "/bhand_node/tact_array", False),
+    "robotiq": HandMarks("robotiq.csv", "tactile_msgs/msg/TaxelArray", "/taxels", True),
+}
 
 
 class PadSeries(NamedTuple):
@@ -43,6 +63,53 @@ class HandRecording(NamedTuple):
     pads: list[PadSeries]
     joints: pd.DataFrame
     notes: list[str]
+
+
+def hand_of(trial_dir: Path) -> str | None:
+    """Returns the hand whose trial a folder is (a key of :data:`HANDS`), ``None`` when it holds
+    neither a hand's CSV nor a bag.
+
+    A CSV table wins over a bag; a bag is told by its connection list (no message is read).
+    Several bags are claimed (by Robotiq with pads.json, else by Barrett) so that converting the
+    trial names them.
+
+    Raises:
+        TrialError: The bag cannot be read, or holds no taxel topic that fits a hand: says what
+            it holds and what the hand expects.
+    """
+    pads = (trial_dir / PADS_NAME).is_file()
+    fits = [name for name, hand in HANDS.items() if pads or not hand.needs_pads]
+    by_csv = [name for name in fits if (trial_dir / HANDS[name].csv).is_file()]
+    if by_csv:
+        return by_csv[0]
+    try:
+        paths = find_bag(trial_dir)
+    except TrialError:  # several bags: claimed, so that converting it names the problem
+        return fits[-1]
+    if not paths:
+        return None
+    rel = bag_name(Trial(trial_dir), paths)
+    types = bag_types(paths, rel)
+    by_type = [name for name in fits if HANDS[name].taxel_type in types.values()]
+    if by_type:
+        return by_type[0]
+    raise TrialError(_unfit(rel, types, pads))
+
+
+def _unfit(rel: str, types: Mapping[str, str], pads: bool) -> str:
+    """Why a bag fits no hand: a hand's taxels without the pads.json it needs, a taxel topic of
+    the wrong type, or no taxel topic at all (with the topics it has)."""
+    for name, hand in HANDS.items():
+        topic = next((t for t, msgtype in types.items() if msgtype == hand.taxel_type), None)
+        if topic is not None:  # only a hand that needs pads.json gets here
+            return f"{rel}: topic {topic} is {hand.taxel_type}, a {name} bag, which needs {PADS_NAME} beside it"
+    hands = {name: hand for name, hand in HANDS.items() if hand.needs_pads or not pads}
+    for name, hand in hands.items():
+        if hand.taxel_topic in types:
+            return f"{rel}: topic {hand.taxel_topic} is {types[hand.taxel_topic]}, {name} expects {hand.taxel_type}"
+    wanted = " or ".join(f"{hand.taxel_type} ({name})" for name, hand in hands.items())
+    held = listing([f"{topic} ({msgtype})" for topic, msgtype in sorted(types.items())]) or "no topics"
+    return f"{rel}: no topic of type {wanted}; has {held}"
 
 
 def ignored_bag_note(trial: Trial, csv_name: str) -> list[str]:
@@ -73,8 +140,12 @@ def numeric_columns(raw: pd.DataFrame, columns: Sequence[str], rel: str) -> np.n
 
 
 def time_order(t_ns: np.ndarray, values: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Returns samples (times, rows of values) sorted by time, and report lines."""
-    notes = [f"{name}: {len(t_ns)} samples"]
+    """Returns the samples of a CSV table (times, rows of values) in time order, those whose
+    stamp jumps far from both neighbours in file order dropped, and report lines."""
+    outliers, dropped = time_outliers(t_ns, name)
+    if outliers.any():
+        t_ns, values = t_ns[~outliers], values[~outliers]
+    notes = [f"{name}: {len(t_ns)} samples", *dropped]
     if np.any(np.diff(t_ns) < 0):
         order = np.argsort(t_ns, kind="stable")
         t_ns, values = t_ns[order], values[order]
@@ -155,17 +226,6 @@ def episode_streams(episode: Episode) -> tuple[tuple[int, int], tuple[np.ndarray
     taxels = episode.stream("taxels") if "taxels" in episode.sources else pd.DataFrame(columns=TAXEL_COLUMNS)
     joints = episode.stream("joints") if "joints" in episode.sources else pd.DataFrame(columns=JOINT_COLUMNS)
     return episode.time_range or (0, 0), contact_signal(taxels), joints
-
-
-def set_phases(episode: Episode, trial: Trial, signals: Signals) -> None:
-    """Sets the episode's phases: manual ``phases.json`` if there is one, else segmented."""
-    manual = read_manual_phases(trial)
-    if manual is not None:
-        episode.phases, episode.phases_method = manual, "manual"
-        return
-    episode.phases, notes = segment_phases(signals)
-    episode.phases_method = "auto" if episode.phases else None
-    episode.report += notes
 
 
 def recording_signals(writer: EpisodeWriter, recording: HandRecording, flexion: Flexion,

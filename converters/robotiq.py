@@ -24,24 +24,25 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import (JOINT_STATE, TopicMessages, bag_name, bag_types, find_bag, joint_frame,
-    read_topics, topics_for)
+from tactile_data.converters.bags import (JOINT_STATE, TopicMessages, bag_name, find_bag, joint_frame, read_topics,
+    topics_for)
 from tactile_data.converters.hands import (
+    HANDS,
     PADS_NAME,
     POSITION_PREFIX,
     HandRecording,
     PadSeries,
     episode_signals,
+    hand_of,
     ignored_bag_note,
     joint_rows,
     listing,
     numeric_columns,
     recording_signals,
-    set_phases,
     taxel_frame,
     time_order,
 )
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, read_csv, read_times
+from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, read_csv, read_times, set_phases
 from tactile_data.episode import Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.frames import DEFAULT_SIZE
@@ -50,9 +51,9 @@ from tactile_data.phases import Signals, closed_at
 __all__ = ["SOURCE", "Pad", "convert_trial", "detect", "phase_signals", "read_pads"]
 
 SOURCE = "robotiq"
-CSV_NAME = "robotiq.csv"
-TAXEL_ARRAY = "tactile_msgs/msg/TaxelArray"
-DEFAULT_TOPICS = {"taxels": "/taxels", "joints": "/joint_states"}
+CSV_NAME = HANDS[SOURCE].csv
+TAXEL_ARRAY = HANDS[SOURCE].taxel_type
+DEFAULT_TOPICS = {"taxels": HANDS[SOURCE].taxel_topic, "joints": "/joint_states"}
 TIME_COLUMNS = ("t_ns", "t_s")
 SPREAD_WORDS = ("palm", "scissor")  # joints that spread the fingers rather than close them
 
@@ -132,17 +133,12 @@ def read_pads(trial: Trial) -> list[Pad]:
 
 def detect(trial_dir: Path) -> bool:
     """Tells whether a folder is a Robotiq trial: pads.json plus robotiq.csv or a bag with a
-    TaxelArray topic (or a bag that cannot be opened, so that converting it names the problem)."""
-    if not (trial_dir / PADS_NAME).is_file():
-        return False
-    if (trial_dir / CSV_NAME).is_file():
-        return True
-    try:
-        paths = find_bag(trial_dir)
-    except TrialError:  # several bags: claimed, so that converting it names the problem
-        return True
-    types = bag_types(paths) if paths else {}
-    return types is None or TAXEL_ARRAY in types.values()
+    TaxelArray topic (:func:`~tactile_data.converters.hands.hand_of`).
+
+    Raises:
+        TrialError: The bag cannot be read, or fits neither hand.
+    """
+    return hand_of(trial_dir) == SOURCE
 
 
 def _check_cells(rel: str, pads: Sequence[Pad], grids: Sequence[np.ndarray], what: str) -> None:

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
+import math
+import stat
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,20 +16,33 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.episode import LABELS, PHASES, REPAIR
+from tactile_data.episode import LABELS, PHASES, REPAIR, Episode
+from tactile_data.phases import Signals, resolve_phases
+from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 
 __all__ = [
+    "MAX_DATA_BYTES",
+    "MAX_META_BYTES",
     "ConvertOptions",
     "Trial",
     "TrialError",
+    "check_file",
     "hash_inputs",
     "read_labels_csv",
     "read_csv",
+    "read_json",
     "read_manual_phases",
     "read_times",
+    "set_phases",
+    "time_outliers",
 ]
 
 HASH_CHUNK = 1 << 20
+# Files read whole into memory are refused above these sizes (streamed videos and bags are not).
+MAX_META_BYTES = 16 << 20  # trial.json, phases.json, labels.csv: a few kB in practice
+MAX_DATA_BYTES = 2 << 30  # a recording read whole (CSV tables, imu.bin, IMU text exports): days of it
+INT64_MAX = 2**63 - 1
+INT32_MAX = 2**31 - 1
 
 
 class TrialError(ValueError):
@@ -58,37 +75,136 @@ class ConvertOptions:
         return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()
 
 
+SPECIAL_FILES = {stat.S_IFIFO: "a FIFO", stat.S_IFSOCK: "a socket", stat.S_IFCHR: "a character device",
+                 stat.S_IFBLK: "a block device"}
+
+
+def check_file(path: Path, rel: str, max_bytes: int | None = None) -> bool:
+    """Tells whether an input is there (``False``: no such entry), once it is known to be a
+    regular file (links followed) of at most ``max_bytes`` (``None``: any size).
+
+    Only stats the entry, so a FIFO or device is refused without being opened.
+
+    Raises:
+        TrialError: It is not a regular file, cannot be stat'ed, or is larger than ``max_bytes``.
+    """
+    if not (path.exists() or path.is_symlink()):
+        return False
+    try:
+        info = path.stat()
+    except OSError as error:
+        raise TrialError(f"{rel}: cannot be read ({error.strerror or error})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise TrialError(f"{rel}: is a folder, a file was expected")
+    if not stat.S_ISREG(info.st_mode):
+        raise TrialError(f"{rel}: not a regular file ({SPECIAL_FILES.get(stat.S_IFMT(info.st_mode), 'special file')}); "
+                         "only regular files are read")
+    if max_bytes is not None and info.st_size > max_bytes:
+        raise TrialError(f"{rel}: {info.st_size:,} bytes, larger than any plausible recording (limit {max_bytes:,})")
+    return True
+
+
+def _shown(value: Any) -> str:
+    """A JSON value as an error shows it: one line, clipped."""
+    text = json.dumps(value, ensure_ascii=False, default=str)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _is_int(value: Any, high: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= high
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+# trial.json (CONTRACT §3): field (``grasp.x``: inside grasp) -> (valid, what it must be). null
+# counts as not given; other fields are kept as given.
+FIELDS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "object": (lambda v: isinstance(v, str), "a string"),
+    "label": (lambda v: v in ("", *LABELS), '"stable" or "unstable"'),
+    "operator": (lambda v: isinstance(v, str), "a string"),
+    "prototype": (lambda v: _is_int(v, INT32_MAX), f"an integer from 0 to {INT32_MAX}"),
+    "grasp": (lambda v: isinstance(v, dict), 'an object {"x": px, "y": px, "angle_deg": degrees}'),
+    **{f"grasp.{k}": (_is_number, "a number") for k in ("x", "y", "angle_deg")},
+    "notes": (lambda v: isinstance(v, str), "a string"),
+    "start_time_ns": (lambda v: _is_int(v, INT64_MAX), "an integer of ns from 0 to 2**63 - 1"),
+    "imu_rate_hz": (lambda v: _is_number(v) and v > 0, "a positive number of Hz"),
+    "interrupted": (lambda v: isinstance(v, bool), "true or false"),
+}
+
+
+def _field(meta: dict[str, Any], name: str) -> Any:
+    """The value of a (dotted) field, ``None`` where it or its parent object is not given."""
+    value: Any = meta
+    for part in name.split("."):
+        value = value.get(part) if isinstance(value, dict) else None
+    return value
+
+
+def check_meta(meta: dict[str, Any], rel: str) -> None:
+    """Checks the types of the trial.json fields.
+
+    Raises:
+        TrialError: The first field of the wrong type, e.g.
+            ``trial_003/trial.json: "interrupted" must be true or false, not "no"``.
+    """
+    for name, (valid, wanted) in FIELDS.items():
+        value = _field(meta, name)
+        if value is not None and not valid(value):
+            raise TrialError(f'{rel}: "{name}" must be {wanted}, not {_shown(value)}')
+
+
+def read_json(path: Path, rel: str) -> Any:
+    """Reads a small JSON input (``None`` without one).
+
+    Raises:
+        TrialError: Not a regular file, too large, or not UTF-8 JSON.
+    """
+    if not check_file(path, rel, MAX_META_BYTES):
+        return None
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise TrialError(f"{rel}: not valid JSON ({error})") from None
+
+
 @dataclass
 class Trial:
     """One trial folder and what is known about it before its streams are read.
 
     Attributes:
         path: The trial folder.
-        meta: trial.json as given (empty without one).
+        meta: trial.json as given (empty without one), its fields' types checked.
         session_entry: This trial's row of the session's labels.csv, if any.
+
+    Raises:
+        TrialError: A trial.json field of the wrong type, or a label in labels.csv that is
+            neither stable nor unstable.
     """
 
     path: Path
     meta: dict[str, Any] = field(default_factory=dict)
     session_entry: dict[str, str] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        check_meta(self.meta, self.rel("trial.json"))
+        label = self.session_entry.get("label")
+        if label and label not in LABELS:
+            raise TrialError(f"labels.csv (row {self.episode_id}): label must be stable or unstable, not {label!r}")
+
     @classmethod
     def open(cls, path: Path, session_entry: dict[str, str] | None = None) -> Trial:
         """Reads ``trial.json`` (optional) of a trial folder.
 
         Raises:
-            TrialError: trial.json is not a JSON object.
+            TrialError: trial.json is not a file holding a JSON object, or a field has the wrong
+                type.
         """
-        meta: dict[str, Any] = {}
-        meta_path = path / "trial.json"
-        if meta_path.exists():
-            try:
-                meta = json.loads(meta_path.read_text(encoding="utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as error:
-                raise TrialError(f"{path.name}/trial.json: not valid JSON ({error})") from None
-            if not isinstance(meta, dict):
-                raise TrialError(f"{path.name}/trial.json: must hold a JSON object")
-        return cls(path, meta, session_entry or {})
+        meta = read_json(path / "trial.json", f"{path.name}/trial.json")
+        if meta is not None and not isinstance(meta, dict):
+            raise TrialError(f"{path.name}/trial.json: must hold a JSON object")
+        return cls(path, meta or {}, session_entry or {})
 
     @property
     def episode_id(self) -> str:
@@ -98,14 +214,39 @@ class Trial:
         """A file of the trial as errors name it: ``trial_007/imu.bin``."""
         return f"{self.path.name}/{name}"
 
+    def find(self, name: str, max_bytes: int | None = MAX_DATA_BYTES) -> Path | None:
+        """Returns an input of the trial, ``None`` without one.
+
+        Raises:
+            TrialError: It is not a regular file, or larger than ``max_bytes`` (``None``: any
+                size, for inputs that are streamed).
+        """
+        path = self.path / name
+        return path if check_file(path, self.rel(name), max_bytes) else None
+
+    def find_one(self, names: Sequence[str], role: str, max_bytes: int | None = MAX_DATA_BYTES) -> Path | None:
+        """Returns the one input of a role that may be any of ``names``, ``None`` without one.
+
+        Raises:
+            TrialError: Two or more of them are there (the error names each), or see :meth:`find`.
+        """
+        found = [path for name in names if (path := self.find(name, max_bytes))]
+        if len(found) > 1:
+            raise TrialError(f"{' and '.join(self.rel(p.name) for p in found)}: two files for {role} (keep one)")
+        return found[0] if found else None
+
     @property
     def start_time_ns(self) -> int | None:
-        value = self.meta.get("start_time_ns")
-        return None if value is None else int(value)
+        return self.meta.get("start_time_ns")
+
+    @property
+    def imu_rate_hz(self) -> float | None:
+        rate = self.meta.get("imu_rate_hz")
+        return None if rate is None else float(rate)
 
     @property
     def interrupted(self) -> bool:
-        return bool(self.meta.get("interrupted", False))
+        return self.meta.get("interrupted") is True
 
     @property
     def object(self) -> str | None:
@@ -113,18 +254,8 @@ class Trial:
 
     @property
     def label(self) -> str | None:
-        """The label from trial.json, else labels.csv; ``None`` if neither gives one.
-
-        Raises:
-            TrialError: A label that is neither stable nor unstable.
-        """
-        given = ((self.rel("trial.json"), self.meta.get("label")),
-                 (f"labels.csv (row {self.episode_id})", self.session_entry.get("label")))
-        where, label = next(((w, v) for w, v in given if v), ("", None))
-        if label is not None and label not in LABELS:
-            raise TrialError(f"{where}: label must be stable or unstable, not {label!r}")
-        return label
-
+        """The label from trial.json, else labels.csv; ``None`` if neither gives one."""
+        return self.meta.get("label") or self.session_entry.get("label") or None
 
     def conflicts(self) -> list[str]:
         """Report lines where trial.json and labels.csv give the same field different values
@@ -135,21 +266,45 @@ class Trial:
 
 
 def read_labels_csv(session: Path) -> dict[str, dict[str, str]]:
-    """Returns the session's ``labels.csv`` (``trial,object,label``) keyed by trial, or ``{}``.
+    """Returns the session's ``labels.csv`` (``trial,object,label``, UTF-8 with or without a byte
+    order mark) keyed by trial, or ``{}``. Exact repeats of a row are one row.
 
     Raises:
-        TrialError: The file lacks the ``trial`` column.
+        TrialError: The file is not a UTF-8 CSV table with a ``trial`` column, or two rows for one
+            trial disagree.
     """
     path = session / "labels.csv"
-    if not path.exists():
+    if not check_file(path, str(path), MAX_META_BYTES):
         return {}
-    with path.open(newline="", encoding="utf-8-sig") as f:  # Excel writes a byte order mark
-        reader = csv.DictReader(f)
+    try:
+        text = path.read_bytes().decode("utf-8-sig")  # Excel writes a byte order mark
+    except UnicodeDecodeError as error:
+        raise TrialError(f"{path}: not UTF-8 (byte 0x{error.object[error.start]:02x} at offset {error.start}); "
+                         "save it as UTF-8") from None
+    rows: dict[str, tuple[int, dict[str, str]]] = {}
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
         if "trial" not in (reader.fieldnames or []):
             raise TrialError(f"{path}: needs a 'trial' column (has {reader.fieldnames})")
-        rows = list(reader)
-    # fields beyond the header (an unquoted comma in a note) land under the key None: not ours
-    return {row["trial"]: {k: (v or "").strip() for k, v in row.items() if k not in ("trial", None)} for row in rows}
+        for row in reader:
+            # fields beyond the header (an unquoted comma in a note) land under the key None: not ours
+            name = (row["trial"] or "").strip()
+            entry = {k: (v or "").strip() for k, v in row.items() if k not in ("trial", None)}
+            if name in rows and rows[name][1] != entry:
+                raise TrialError(f"{path}: {_disagreement(name, rows[name], (reader.line_num, entry))}")
+            rows.setdefault(name, (reader.line_num, entry))
+    except csv.Error as error:
+        raise TrialError(f"{path}: not a readable CSV table ({error})") from None
+    return {name: entry for name, (_, entry) in rows.items()}
+
+
+def _disagreement(name: str, first: tuple[int, dict[str, str]], second: tuple[int, dict[str, str]]) -> str:
+    """``rows for trial_003 disagree (line 2: label 'stable'; line 5: label 'unstable')``, from
+    two (line, row) pairs."""
+    keys = sorted(k for k in first[1].keys() | second[1].keys() if first[1].get(k) != second[1].get(k))
+    shown = "; ".join(f"line {line}: " + ", ".join(f"{k} {row.get(k)!r}" for k in keys)
+                      for line, row in (first, second))
+    return f"rows for {name} disagree ({shown})"
 
 
 def read_manual_phases(trial: Trial) -> dict[str, tuple[int, int]] | None:
@@ -158,13 +313,29 @@ def read_manual_phases(trial: Trial) -> dict[str, tuple[int, int]] | None:
     Raises:
         TrialError: The file is malformed (unknown phase, bounds not ``[start_ns, end_ns]``).
     """
-    path = trial.path / "phases.json"
-    if not path.exists():
+    data = read_json(trial.path / "phases.json", trial.rel("phases.json"))
+    if data is None:
         return None
     try:
-        return parse_phases(json.loads(path.read_text(encoding="utf-8")))
+        return parse_phases(data)
     except (ValueError, TypeError) as error:
         raise TrialError(f"{trial.rel('phases.json')}: {error}") from None
+
+
+def set_phases(episode: Episode, trial: Trial, signals: Signals) -> None:
+    """Sets the episode's phases: those of ``phases.json`` win, the others are segmented from
+    ``signals`` (:func:`tactile_data.phases.resolve_phases`); adds the notes to its report. The
+    recording spans from trial.json's ``start_time_ns`` (when earlier than the first sample).
+
+    Raises:
+        TrialError: phases.json is malformed, or its phases overlap or leave the recording.
+    """
+    manual = read_manual_phases(trial)
+    try:
+        episode.phases, episode.phases_method, notes = resolve_phases(manual, signals.started_at(trial.start_time_ns))
+    except ValueError as error:
+        raise TrialError(f"{trial.rel('phases.json')}: {error}") from None
+    episode.report += notes
 
 
 def parse_phases(data: Any) -> dict[str, tuple[int, int]]:
@@ -183,7 +354,8 @@ def parse_phases(data: Any) -> dict[str, tuple[int, int]]:
         if name not in data:
             continue
         bounds = data[name]
-        if not (isinstance(bounds, list | tuple) and len(bounds) == 2 and all(isinstance(b, int) for b in bounds)):
+        if not (isinstance(bounds, list | tuple) and len(bounds) == 2
+                and all(isinstance(b, int) and not isinstance(b, bool) for b in bounds)):
             raise ValueError(f"{name} must be [start_ns, end_ns] in integer ns, not {bounds!r}")
         if bounds[0] > bounds[1]:
             raise ValueError(f"{name} ends before it starts ({bounds[0]} > {bounds[1]})")
@@ -195,8 +367,9 @@ def read_csv(path: Path, rel: str) -> pd.DataFrame | None:
     """Reads a CSV table of a trial; ``None`` for an empty file.
 
     Raises:
-        TrialError: The file is not a readable CSV table.
+        TrialError: The file is not a regular file, too large, or not a readable CSV table.
     """
+    check_file(path, rel, MAX_DATA_BYTES)
     try:
         return pd.read_csv(path)
     except pd.errors.EmptyDataError:
@@ -220,9 +393,24 @@ def read_times(df: pd.DataFrame, rel: str) -> np.ndarray:
     bad = int(values.isna().sum())
     if bad:
         raise TrialError(f"{rel}: {bad} of {len(values)} time stamps are not numbers")
-    if values.dtype.kind in "iu":
+    if values.dtype.kind == "i":
         return values.to_numpy(np.int64)  # integer ns stay exact
-    return values.to_numpy(float).round().astype(np.int64)
+    ns = values.to_numpy(float).round()
+    outside = int((~(np.abs(ns) < 2.0**63)).sum())  # inf, or beyond int64 ns
+    if outside:
+        raise TrialError(f"{rel}: {outside} of {len(values)} time stamps are not finite int64 ns")
+    return ns.astype(np.int64)
+
+
+def time_outliers(t_ns: np.ndarray, name: str) -> tuple[np.ndarray, list[str]]:
+    """Returns the mask of a CSV table's stamps (in file order) that jump far from both neighbours,
+    and the report line on dropping them (none without)."""
+    outliers = jump_outliers(t_ns)
+    if not outliers.any():
+        return outliers, []
+    line = int(np.argmax(outliers)) + 2  # 1-based, after the header
+    return outliers, [f"{name}: {int(outliers.sum())} time stamps more than {MAX_JUMP_NS / 1e9:g} s from both "
+                      f"neighbours (the first on line {line}); dropped {REPAIR}"]
 
 
 def hash_inputs(paths: list[Path], root: Path) -> dict[str, str]:

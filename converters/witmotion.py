@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from tactile_data.stamps import jump_outliers
 from tactile_data.units import STANDARD_GRAVITY
 
 __all__ = ["COLUMNS", "ImuError", "ImuReport", "encode_imu_bin", "parse_imu_bin", "parse_imu_text",
@@ -65,7 +66,12 @@ class ImuReport:
     For raw bytes every byte is accounted for:
     ``len(data) == 11 * (packets + unknown_type) + bad_checksum + skipped_bytes``
     (a packet that fails its checksum counts its 0x55 as the bad packet; the bytes after it are
-    scanned again and count as skipped unless they form a good packet).
+    scanned again and count as skipped unless they form a good packet). For text, every row is:
+    ``rows == samples + duplicate_rows + bad_rows + outlier_stamps``.
+
+    ``outlier_stamps`` counts the time stamps that jump far from both neighbours
+    (:func:`tactile_data.stamps.jump_outliers`): raw bytes leave out such times.csv rows and chip
+    times (placing their cycles by the others), text drops such readings.
     """
 
     kind: str
@@ -79,6 +85,7 @@ class ImuReport:
     rows: int = 0
     duplicate_rows: int = 0
     bad_rows: int = 0
+    outlier_stamps: int = 0
 
     def summary(self) -> str:
         """One line, e.g. ``"4020 packets, 312 bad checksum, 57 bytes skipped, ..."``."""
@@ -89,6 +96,8 @@ class ImuReport:
         else:
             parts = [f"{self.rows} rows", f"{self.duplicate_rows} repeated",
                      f"{self.bad_rows} bad", f"{self.samples} samples"]
+        if self.outlier_stamps:
+            parts.append(f"{self.outlier_stamps} time stamps far from both neighbours dropped")
         return ", ".join(parts) + f", timed by {self.timing}"
 
 
@@ -377,25 +386,29 @@ def _cycle_times(
     starts: np.ndarray, payload: np.ndarray, ptype: np.ndarray, cycle: np.ndarray,
     offset_times: tuple[np.ndarray, np.ndarray] | None, start_time_ns: int | None,
     rate_hz: float | None,
-) -> tuple[np.ndarray, str]:
-    """Time of every cycle and the timing used (see ``parse_imu_bin``)."""
+) -> tuple[np.ndarray, str, int]:
+    """Time of every cycle, the timing used (see ``parse_imu_bin``) and how many stamps were
+    dropped as outliers."""
     n_cycles = int(cycle[-1]) + 1
     if offset_times is not None:
         offsets, times = (np.asarray(a, dtype=np.int64) for a in offset_times)
         if len(offsets) < 2 or len(offsets) != len(times) or np.any(np.diff(offsets) <= 0):
             raise ImuError("offset_times need two or more rows with increasing offsets")
+        keep = ~jump_outliers(times)
         first_byte = starts[np.flatnonzero(np.diff(cycle, prepend=-1))]
-        return _interp_ns(first_byte, offsets, times), "times.csv"
+        return _interp_ns(first_byte, offsets[keep], times[keep]), "times.csv", int((~keep).sum())
     is_time = ptype == TIME
     chip_ns = _chip_time_ns(payload[is_time])
     valid = chip_ns >= 0
+    outliers = jump_outliers(chip_ns[valid])
+    valid[valid] = ~outliers
     if valid.sum() >= 2:
         chip_cycles, chip_ns = cycle[is_time][valid], chip_ns[valid]
         t_ns = _interp_ns(np.arange(n_cycles), chip_cycles, chip_ns)
         if start_time_ns is not None:
             t_ns += int(start_time_ns) - int(chip_ns[0])
-        return t_ns, "chip time"
-    return _rate_times(n_cycles, start_time_ns, rate_hz), "rate"
+        return t_ns, "chip time", int(outliers.sum())
+    return _rate_times(n_cycles, start_time_ns, rate_hz), "rate", 0
 
 
 def parse_imu_bin(
@@ -412,7 +425,8 @@ def parse_imu_bin(
     cycles carry a valid one; cycles whose time packet was lost are placed by cycle count between
     them), shifted so that the first time packet falls at ``start_time_ns`` (taken as UTC when
     it is None); else ``start_time_ns + k / rate_hz`` with k counting every cycle, so lost
-    packets never shift later samples. Cycles without any value packet give no sample.
+    packets never shift later samples. Cycles without any value packet give no sample. A
+    times.csv row or chip time that jumps far from both neighbours is left out (``outlier_stamps``).
 
     Returns:
         The samples (``COLUMNS``) and the report.
@@ -435,15 +449,15 @@ def parse_imu_bin(
         raise ImuError(f"no IMU sample in {len(starts)} good packets (no value packet)")
     payload = np.lib.stride_tricks.sliding_window_view(buf, PACKET_SIZE)[starts, 2:10]
     values = _cycle_values(payload, ptype, cycle, n_cycles)
-    t_ns, timing = _cycle_times(starts, payload, ptype, cycle, offset_times, start_time_ns,
-                                rate_hz)
+    t_ns, timing, outliers = _cycle_times(starts, payload, ptype, cycle, offset_times, start_time_ns,
+                                          rate_hz)
     frame = _frame(t_ns[has_value], {c: v[has_value] for c, v in values.items()},
                    int(has_value.sum()))
     return frame, ImuReport(
         kind="bin", samples=len(frame), timing=timing, packets=int(decoded.sum()),
         bad_checksum=bad_checksum, unknown_type=int((~decoded).sum()),
         skipped_bytes=len(buf) - PACKET_SIZE * len(starts) - bad_checksum,
-        partial_samples=_count_partial(ptype[decoded], cycle[decoded], has_value))
+        partial_samples=_count_partial(ptype[decoded], cycle[decoded], has_value), outlier_stamps=outliers)
 
 
 # --------------------------------------------------------------------------------------------
@@ -676,7 +690,8 @@ def parse_imu_text(
 
     Timing: the chip time column (else a host time column) where the file has stamps, shifted so
     that the first falls at ``start_time_ns`` when given; else ``start_time_ns + k / rate_hz``
-    with k counting readings.
+    with k counting readings. A reading whose stamp jumps far from both neighbours is dropped
+    (``outlier_stamps``).
 
     Returns:
         The samples (``COLUMNS``) and the report.
@@ -710,12 +725,14 @@ def parse_imu_text(
     if stamps is not None:
         key["t_ns"] = stamps[good]
     readings = good[_last_of_runs(pd.DataFrame(key))]
+    repeats = len(good) - len(readings)
     if stamps is None:
         t_ns = _rate_times(len(readings), start_time_ns, rate_hz)
     else:
+        readings = readings[~jump_outliers(stamps[readings])]
         t_ns = stamps[readings]
         if start_time_ns is not None and timing not in HOST_CLOCK:
             t_ns = t_ns - t_ns.min() + int(start_time_ns)
     frame = _frame(t_ns, {c: v[readings] for c, v in values.items()}, len(readings))
-    return frame, ImuReport(kind="text", samples=len(frame), timing=timing, rows=len(body),
-                            duplicate_rows=len(good) - len(readings), bad_rows=bad_rows)
+    return frame, ImuReport(kind="text", samples=len(frame), timing=timing, rows=len(body), duplicate_rows=repeats,
+                            bad_rows=bad_rows, outlier_stamps=len(good) - repeats - len(readings))

@@ -7,23 +7,18 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
-from mcap.exceptions import McapError
 
-from tactile_data.atomic import atomic_path
 from tactile_data.converters import SOURCES
 from tactile_data.converters.trial import parse_phases
 from tactile_data.episode import PHASES, Episode
 from tactile_data.formats.mcap_episode import read_mcap_episode, rewrite_mcap_episode
-from tactile_data.formats.parquet_dataset import EPISODES_FILE, open_dataset
+from tactile_data.formats.parquet_dataset import EPISODES_FILE, open_dataset, read_episode_rows, write_episodes_table
 from tactile_data.locate import Located
-from tactile_data.manifest import read_manifest, write_manifest
-from tactile_data.phases import segment_phases
-from tactile_data.schemas import table_schema
+from tactile_data.lock import output_lock
+from tactile_data.manifest import output_records, read_manifest, write_manifest
+from tactile_data.phases import Signals, resolve_phases
 
-__all__ = ["AnnotateResult", "AnnotationError", "annotate", "auto_phases", "read_annotations"]
+__all__ = ["AnnotateResult", "AnnotationError", "annotate", "read_annotations"]
 
 
 class AnnotationError(ValueError):
@@ -52,26 +47,28 @@ def read_annotations(path: Path) -> dict[str, dict[str, tuple[int, int]]]:
         raise AnnotationError(f"{path}: {error}") from None
 
 
-def auto_phases(episode: Episode) -> tuple[dict[str, tuple[int, int]], list[str]]:
-    """Segments an episode's phases from its streams, with the signals its source uses."""
+def _signals(episode: Episode) -> Signals:
+    """The segmentation signals of an episode's source (its time span alone for a source
+    without phases), the recording starting at trial.json's ``start_time_ns``."""
     module = SOURCES.get(episode.source)
-    if module is None:
-        return {}, [f"phases: {episode.source} episodes have no phases"]
-    return segment_phases(module.phase_signals(episode))
+    signals = Signals(*(episode.time_range or (0, 0))) if module is None else module.phase_signals(episode)
+    start = episode.meta.get("start_time_ns")
+    return signals.started_at(start if isinstance(start, int) else None)
 
 
 def _new_phases(episode: Episode, manual: dict[str, dict[str, tuple[int, int]]] | None) -> str | None:
     """Sets the episode's phases; returns ``"done"``, ``"kept"`` (manual phases win over
-    automatic ones) or ``None`` (not named in the manual annotations)."""
-    if manual is not None:
-        if episode.episode_id not in manual:
-            return None
-        episode.phases, episode.phases_method = manual[episode.episode_id], "manual"
-        return "done"
-    if episode.phases_method == "manual":
+    automatic ones) or ``None`` (not named in the manual annotations).
+
+    Raises:
+        ValueError: The manual phases overlap or leave the recording.
+    """
+    if manual is not None and episode.episode_id not in manual:
+        return None
+    if manual is None and episode.phases_method == "manual":
         return "kept"
-    episode.phases, notes = auto_phases(episode)
-    episode.phases_method = "auto" if episode.phases else None
+    given = manual[episode.episode_id] if manual is not None else None
+    episode.phases, episode.phases_method, notes = resolve_phases(given, _signals(episode))
     episode.report = [line for line in episode.report if not line.startswith("phases:")] + notes
     return "done"
 
@@ -81,6 +78,7 @@ class AnnotateResult:
     done: list[str] = field(default_factory=list)
     kept_manual: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
+    unreadable: list[str] = field(default_factory=list)  # episodes left as they were (unreadable, bad phases)
 
 
 def _convert_output_of(located: Located) -> Path | None:
@@ -95,9 +93,23 @@ def _convert_output_of(located: Located) -> Path | None:
 
 def annotate(located: Located, manual: dict[str, dict[str, tuple[int, int]]] | None = None) -> AnnotateResult:
     """Annotates the episodes under a located PATH: their MCAP files, and the dataset and
-    manifests of the convert output they belong to."""
+    manifests of the convert output they belong to (holding its lock).
+
+    Raises:
+        OutputInUse: A convert or annotate is running on the same output.
+    """
+    out = _convert_output_of(located)
+    if out is None:
+        return _annotate(located, manual, None)
+    with output_lock(out):
+        return _annotate(located, manual, out)
+
+
+def _annotate(located: Located, manual: dict[str, dict[str, tuple[int, int]]] | None,
+              out: Path | None) -> AnnotateResult:
     result = AnnotateResult()
     annotated: dict[str, Episode] = {}
+    rewritten: dict[str, Path] = {}
 
     def record(episode: Episode, outcome: str | None) -> None:
         if outcome == "done":
@@ -109,23 +121,34 @@ def annotate(located: Located, manual: dict[str, dict[str, tuple[int, int]]] | N
     for path in located.mcaps:
         try:
             episode = read_mcap_episode(path)
-        except (McapError, OSError, ValueError, EOFError) as error:
-            result.problems.append(f"{path.name}: cannot read ({error})")
+        except (OSError, ValueError) as error:  # EpisodeFileError names the file
+            result.problems.append(f"{error}; left as it was")
+            result.unreadable.append(path.stem)
             continue
-        outcome = _new_phases(episode, manual)
+        try:
+            outcome = _new_phases(episode, manual)
+        except ValueError as error:
+            result.problems.append(f"{path.name}: {error}; left as it was")
+            result.unreadable.append(path.stem)
+            continue
         if outcome == "done":
             rewrite_mcap_episode(path, episode)
+            rewritten[episode.episode_id] = path
         record(episode, outcome)
-    out = _convert_output_of(located)
     if out is not None:
         dataset = open_dataset(out / "dataset")
         if located.dataset is not None:  # the dataset itself was named: annotate its other episodes too
+            seen = {*annotated, *result.kept_manual, *result.unreadable}
             for episode_id in dataset.episodes["episode_id"]:
-                if episode_id not in annotated and episode_id not in result.kept_manual:
+                if episode_id not in seen:
                     episode = dataset.episode(episode_id)
-                    record(episode, _new_phases(episode, manual))
+                    try:
+                        record(episode, _new_phases(episode, manual))
+                    except ValueError as error:
+                        result.problems.append(f"{EPISODES_FILE}: {episode_id}: {error}; left as it was")
+                        result.unreadable.append(episode_id)
         _update_rows(dataset.root, annotated)
-        _update_manifests(out, annotated)
+        _update_manifests(out, annotated, rewritten)
     result.done.sort()
     return result
 
@@ -139,21 +162,19 @@ def _phase_columns(episode: Episode) -> dict[str, object]:
 
 
 def _update_rows(dataset: Path, episodes: dict[str, Episode]) -> None:
-    path = dataset / EPISODES_FILE
-    table = pq.read_table(path).to_pandas()
-    for i, episode_id in enumerate(table["episode_id"]):
-        if episode_id in episodes:
-            for column, value in _phase_columns(episodes[episode_id]).items():
-                table.at[i, column] = value
-    schema = table_schema("episodes")
-    with atomic_path(path) as tmp:
-        pq.write_table(pa.Table.from_pandas(pd.DataFrame(table), schema=schema, preserve_index=False), tmp,
-                       compression="zstd")
+    rows = read_episode_rows(dataset)  # Python ints: *_ns stay exact
+    for row in rows:
+        if row["episode_id"] in episodes:
+            row.update(_phase_columns(episodes[row["episode_id"]]))
+    write_episodes_table(dataset, rows)
 
 
-def _update_manifests(out: Path, episodes: dict[str, Episode]) -> None:
-    """Keeps the convert manifests in step, so that a later convert run keeps the new phases."""
+def _update_manifests(out: Path, episodes: dict[str, Episode], rewritten: dict[str, Path]) -> None:
+    """Keeps the convert manifests in step, so that a later convert run keeps the new phases and
+    the rewritten MCAP files match their recorded sizes and hashes."""
     for episode_id, episode in episodes.items():
         if (manifest := read_manifest(out, episode_id)) is not None:
             manifest["row"].update(_phase_columns(episode))
+            if episode_id in rewritten:
+                manifest["outputs"].update(output_records(out, [rewritten[episode_id]]))
             write_manifest(out, manifest)

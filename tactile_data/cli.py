@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -84,6 +85,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 def cmd_convert(args: argparse.Namespace) -> int:
     from tactile_data.convert import InputError, convert
+    from tactile_data.lock import OutputInUse
     from tactile_data.converters.trial import ConvertOptions
     from tactile_data.formats.episode_writer import FORMATS
 
@@ -107,9 +109,9 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
         try:
             summary = convert(args.src, args.out, source=args.source, formats=formats, jobs=args.jobs,
-                              overwrite=args.overwrite, size=args.size, options=options, on_start=on_start,
-                              on_result=lambda _: bar.update())
-        except InputError as error:
+                              overwrite=args.overwrite, verify=args.verify, size=args.size, options=options,
+                              on_start=on_start, on_result=lambda _: bar.update())
+        except (InputError, OutputInUse) as error:
             raise CliError(str(error)) from None
     for note in summary.notes:
         _warn(note)
@@ -141,10 +143,14 @@ def _locate(path: Path):  # noqa: ANN202 - Located, imported lazily
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    from tactile_data.errors import EpisodeFileError
     from tactile_data.info import describe
 
     located = _locate(args.path)
-    lines, problems = describe(located)
+    try:
+        lines, problems = describe(located)
+    except (EpisodeFileError, OSError) as error:  # the dataset's episodes table cannot be read
+        raise CliError(str(error)) from None
     if problems and args.path.is_file():
         raise CliError(problems[0])  # the one file named cannot be read
     print("\n".join(lines))
@@ -167,19 +173,21 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_annotate(args: argparse.Namespace) -> int:
     from tactile_data.annotate import AnnotationError, annotate, read_annotations
+    from tactile_data.lock import OutputInUse
 
     located = _locate(args.path)
     try:
         manual = read_annotations(args.from_file) if args.from_file else None
-    except AnnotationError as error:
+        result = annotate(located, manual)
+    except (AnnotationError, OutputInUse) as error:
         raise CliError(str(error)) from None
-    result = annotate(located, manual)
     how = f"manual phases from {args.from_file}" if manual is not None else "automatic phases"
     kept = f"; kept the manual phases of {len(result.kept_manual)}" if result.kept_manual else ""
-    print(f"annotated {len(result.done)} episode(s) with {how}{kept}")
+    left = f"; {len(result.unreadable)} could not be read and are unchanged" if result.unreadable else ""
+    print(f"annotated {len(result.done)} episode(s) with {how}{kept}{left}")
     for problem in result.problems:
         _error(problem)
-    unused = sorted(set(manual) - set(result.done)) if manual is not None else []
+    unused = sorted(set(manual) - set(result.done) - set(result.unreadable)) if manual is not None else []
     if unused:
         _warn(f"{args.from_file}: no episode for {', '.join(unused)}")
     return PROBLEMS if unused or result.problems else OK
@@ -254,7 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("convert", cmd_convert, "raw session/trial -> MCAP and Parquet episodes",
                 "Convert a raw session, one trial folder, or one tabular file into episodes: "
                 "OUT/episodes/<id>.mcap and the Parquet dataset OUT/dataset/. Re-running skips episodes "
-                "whose inputs are unchanged (SHA-256 of every input file).")
+                "whose inputs are unchanged (SHA-256 of every input file) and whose outputs are all there "
+                "with their recorded sizes. One run at a time per OUT (a second exits 2). Ctrl-C or SIGTERM "
+                "stops promptly and keeps what completed.")
     p.add_argument("src", type=Path, metavar="SRC")
     p.add_argument("out", type=Path, metavar="OUT")
     p.add_argument("--source", default="auto", choices=["auto", *SOURCES, *FILE_SOURCES],
@@ -262,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="both", choices=["mcap", "parquet", "both"], help="outputs (default: both)")
     p.add_argument("--jobs", type=_positive, default=1, help="trials converted in parallel processes (default: 1)")
     p.add_argument("--overwrite", action="store_true", help="convert again even where the inputs are unchanged")
+    p.add_argument("--verify", action="store_true",
+                   help="also re-hash the outputs of unchanged episodes against their manifests; convert again "
+                        "what differs (default: sizes only)")
     p.add_argument("--size", type=_positive, default=256, help="side of the ML-ready Parquet frames (default: 256)")
     bags = p.add_argument_group("robot hands (bags)")
     bags.add_argument("--topic", type=_pair, action="append", default=[], metavar="NAME=TOPIC",
@@ -299,18 +312,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that the same clean-up runs (exit 143)."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one clean-up, however many signals follow
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the CLI; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return args.handler(args)
     except CliError as error:
         _error(str(error))
         return error.code
-    except KeyboardInterrupt:
-        _error("interrupted")
-        return 130
+    except KeyboardInterrupt as error:
+        terminated = isinstance(error, Terminated)
+        _error("terminated" if terminated else "interrupted")
+        return 143 if terminated else 130
     except BrokenPipeError:  # e.g. `tactile-data info OUT | head`
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keep the interpreter's final flush quiet
         return OK
@@ -319,6 +343,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         _error(f"{type(error).__name__}: {error}")
         return PROBLEMS
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

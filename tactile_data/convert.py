@@ -1,57 +1,79 @@
-"""Raw sessions -> episodes: trial discovery, resume by input hash, a process pool, atomic output.
+"""Raw sessions -> episodes: resume by input hash, a process pool, atomic outputs, one lock.
 
 Output under ``OUT``: ``episodes/<id>.mcap``, ``dataset/`` (Parquet) and the manifests
-(:mod:`tactile_data.manifest`). A run skips episodes whose manifest matches their inputs; an
-interrupted run leaves each episode as it was or complete, and ``episodes.parquet`` is
-rewritten from the manifests at the end of every run, interrupted or not.
+(:mod:`tactile_data.manifest`). A run holds the lock of OUT, skips episodes whose manifest
+matches their inputs and whose outputs are all there with their recorded sizes (and hashes, with
+``verify``), and writes each episode beside the old one: an interrupted run leaves each episode as
+it was or complete. ``episodes.parquet`` is brought in step with the manifests at the end of every
+run, interrupted or not.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import multiprocessing
 import os
+import select
+import signal
+import threading
+import time
 import traceback
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from tactile_data import __version__
-from tactile_data.atomic import remove_stale_temporaries
-from tactile_data.converters import FILE_SOURCES, SOURCES, detect_source
+from tactile_data.atomic import DiskFull, remove_stale_temporaries
+from tactile_data.converters import FILE_SOURCES, SOURCES
+from tactile_data.converters.trial import (
+    MAX_DATA_BYTES,
+    ConvertOptions,
+    Trial,
+    TrialError,
+    check_file,
+    hash_inputs,
+    read_labels_csv,
+)
+from tactile_data.discover import InputError, find_trials, input_files
 from tactile_data.episode import Episode
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, hash_inputs, read_labels_csv
 from tactile_data.formats.episode_record import content_hash
-from tactile_data.formats.episode_writer import FORMATS, EpisodeWriter, mcap_path_of, write_episode
-from tactile_data.formats.parquet_dataset import table_of_stream, write_episodes_table
+from tactile_data.formats.episode_writer import FORMATS, EpisodeWriter, fill_writer, mcap_path_of
+from tactile_data.formats.parquet_dataset import write_episodes_table
 from tactile_data.frames import DEFAULT_SIZE
-from tactile_data.manifest import manifest_path, read_manifest, read_manifests, write_manifest
+from tactile_data.lock import output_lock
+from tactile_data.manifest import (
+    STATE_DIR,
+    manifest_path,
+    file_record,
+    output_problems,
+    read_manifest,
+    read_manifests,
+)
 from tactile_data.opencv import cv2
 from tactile_data.schemas import table_names
 
-__all__ = ["ConvertSummary", "InputError", "TrialResult", "convert", "find_trials"]
+__all__ = ["ConvertSummary", "InputError", "TrialResult", "convert"]
 
-TRIAL_HINT = "an exo trial needs tactip_0.<mp4|avi|mkv|mov>"
-
-
-class InputError(ValueError):
-    """The named input cannot be read at all (exit code 2)."""
+LONGEST_SUFFIX = len(".parquet")
 
 
 @dataclass(frozen=True)
 class TrialJob:
     path: Path
-    source: str | None  # None: a folder of the session that no source recognises
+    source: str | None
     out: Path
     formats: tuple[str, ...]
     overwrite: bool
+    verify: bool
     size: int
     session_entry: dict[str, str]
     options: ConvertOptions = field(default_factory=ConvertOptions)
+    problem: str | None = None  # why the folder cannot be converted (found while detecting)
 
 
 @dataclass
@@ -81,41 +103,90 @@ class ConvertSummary:
         return sum(r.status == status for r in self.results)
 
 
-def find_trials(src: Path, source: str = "auto") -> list[tuple[Path, str | None]]:
-    """Returns ``(trial folder, source)`` for a trial folder or every trial of a session folder.
+# --- one episode's files ------------------------------------------------------------------------
 
-    A session's sub-folder that no source recognises comes back with source ``None`` (it
-    becomes a failed trial, not a silent omission); hidden folders are ignored.
-
-    Raises:
-        InputError: ``src`` is missing, or neither a trial nor a session of that source.
-    """
-    if not src.exists():
-        raise InputError(f"{src}: no such file or folder")
-    if source in FILE_SOURCES:
-        raise InputError(f"{src}: --source {source} takes one .csv file, not a folder")
-    if source != "auto" and source not in SOURCES:
-        raise InputError(f"unknown source {source!r} (known: auto, {', '.join(SOURCES)})")
-
-    def kind(folder: Path) -> str | None:
-        return detect_source(folder) if source == "auto" else (source if SOURCES[source].detect(folder) else None)
-
-    if src.is_dir() and (found := kind(src)):
-        return [(src, found)]
-    if src.is_dir():
-        folders = [d for d in sorted(src.iterdir()) if d.is_dir() and not d.name.startswith(".")]
-        trials = [(d, kind(d)) for d in folders]
-        if any(k for _, k in trials):
-            return trials
-    wanted = "any known source" if source == "auto" else f"source {source}"
-    raise InputError(f"{src}: not a session or trial folder of {wanted} ({TRIAL_HINT})")
+def episode_files(out: Path, episode_id: str) -> list[Path]:
+    """Every place an output of the episode may be (whether there or not)."""
+    return [mcap_path_of(out, episode_id),
+            *(out / "dataset" / table / f"{episode_id}.parquet" for table in table_names()[1:])]
 
 
-def input_files(trial_dir: Path) -> list[Path]:
-    """Every file of a trial (bag folders included), hidden files excepted."""
-    return sorted(p for p in trial_dir.rglob("*")
-                  if p.is_file() and not any(part.startswith(".") for part in p.relative_to(trial_dir).parts))
+def remove_files(paths: Iterable[Path]) -> None:
+    """Removes the files that are there (a name too long for the folder cannot be)."""
+    for path in paths:
+        try:
+            path.unlink(missing_ok=True)
+        except OSError as error:
+            if error.errno != errno.ENAMETOOLONG:
+                raise
 
+
+def _up_to_date(job: TrialJob, manifest: dict[str, Any] | None, digest: str) -> bool:
+    if job.overwrite or manifest is None:
+        return False
+    return (
+        manifest.get("content_hash") == digest
+        and manifest.get("converter_version") == __version__
+        and ("parquet" not in job.formats or manifest.get("size") == job.size)
+        and set(job.formats) <= set(manifest["formats"])
+        and not output_problems(job.out, manifest, rehash=job.verify)
+    )
+
+
+def _kept(job: TrialJob, digest: str, previous: dict[str, Any] | None) -> tuple[set[str], dict[str, Any]]:
+    """The formats (and their output records) that an earlier run of the same inputs wrote and
+    this one does not (``--format mcap`` then ``--format parquet`` gives both)."""
+    if not previous or previous["content_hash"] != digest or previous["converter_version"] != __version__:
+        return set(), {}
+    formats, records = set(), {}
+    for fmt in set(previous["formats"]) - set(job.formats):
+        mine = {rel: r for rel, r in previous["outputs"].items() if (rel.endswith(".mcap")) == (fmt == "mcap")}
+        if mine and not output_problems(job.out, {**previous, "outputs": mine}, rehash=job.verify):
+            formats.add(fmt)
+            records.update(mine)
+    return formats, records
+
+
+def _commit(job: TrialJob, episode_id: str, digest: str, row: dict[str, Any], writer: EpisodeWriter,
+            previous: dict[str, Any] | None) -> None:
+    """Puts a converted episode in place as one unit: its files, the removal of files that no
+    format of it holds any more (a format not written this time, a table it no longer has), and
+    its manifest, last."""
+    formats, outputs = _kept(job, digest, previous)
+    if "mcap" in formats and previous:
+        row["mcap_path"] = previous["row"]["mcap_path"]
+    outputs.update({t.relative_to(job.out).as_posix(): file_record(tmp) for t, tmp in writer.stage.files.items()})
+    writer.stage.remove(p for p in episode_files(job.out, episode_id) if p.relative_to(job.out).as_posix() not in outputs)
+    manifest = {"episode_id": episode_id, "content_hash": digest, "converter_version": __version__,
+                "formats": sorted(formats | set(job.formats)), "size": job.size, "options": asdict(job.options),
+                "row": row, "outputs": outputs}
+    writer.stage.write_bytes(manifest_path(job.out, episode_id), json.dumps(manifest, indent=1).encode())
+    writer.commit()
+
+
+def _failed(job: TrialJob, episode_id: str, error: Exception, digest: str | None = None) -> TrialResult:
+    """A failed trial. Bad inputs lose the episode of older inputs; a failure of the machine
+    (a full disk, a read error) or of the same inputs keeps what was there."""
+    previous = read_manifest(job.out, episode_id)
+    if not isinstance(error, OSError | MemoryError) and not (previous and previous["content_hash"] == digest):
+        remove_files([*episode_files(job.out, episode_id), manifest_path(job.out, episode_id)])
+    if isinstance(error, TrialError):
+        return TrialResult(episode_id, "failed", str(error))
+    if isinstance(error, DiskFull):
+        return TrialResult(episode_id, "failed", f"{episode_id}: {error}")
+    first = str(error).splitlines()[0] if str(error) else ""
+    return TrialResult(episode_id, "failed", f"{episode_id}: {type(error).__name__}: {first}",
+                       traceback=traceback.format_exc())
+
+
+def _check_name(episode_id: str, out: Path) -> None:
+    limit = os.pathconf(out, "PC_NAME_MAX") - LONGEST_SUFFIX
+    if len(os.fsencode(episode_id)) > limit:
+        raise TrialError(f"{episode_id[:40]}...: the name is {len(os.fsencode(episode_id))} bytes; output "
+                         f"files need it at most {limit}")
+
+
+# --- trials -------------------------------------------------------------------------------------
 
 def trial_inputs(job: TrialJob) -> dict[str, str]:
     """Input name -> SHA-256: every file of the trial, its row of the session's labels.csv, and
@@ -129,65 +200,13 @@ def trial_inputs(job: TrialJob) -> dict[str, str]:
     return inputs
 
 
-def expected_outputs(out: Path, manifest: dict[str, Any]) -> list[Path]:
-    """The files an episode's manifest says were written."""
-    episode_id, row = manifest["episode_id"], manifest["row"]
-    paths = [mcap_path_of(out, episode_id)] if "mcap" in manifest["formats"] else []
-    if "parquet" in manifest["formats"]:
-        tables = {table_of_stream(c.removesuffix("_count")) for c, v in row.items() if c.endswith("_count") and v}
-        paths += [out / "dataset" / table / f"{episode_id}.parquet" for table in sorted(tables)]
-    return paths
-
-
-def _up_to_date(job: TrialJob, manifest: dict[str, Any] | None, digest: str) -> bool:
-    if job.overwrite or manifest is None:
-        return False
-    same_frames = "parquet" not in job.formats or manifest.get("size") == job.size
-    return (
-        manifest.get("content_hash") == digest
-        and manifest.get("converter_version") == __version__
-        and same_frames
-        and set(job.formats) <= set(manifest.get("formats", []))
-        and all(p.exists() for p in expected_outputs(job.out, manifest))
-    )
-
-
-def remove_episode(out: Path, episode_id: str) -> None:
-    """Removes every output of an episode (a trial that now fails has no episode)."""
-    mcap_path_of(out, episode_id).unlink(missing_ok=True)
-    for table in table_names()[1:]:
-        (out / "dataset" / table / f"{episode_id}.parquet").unlink(missing_ok=True)
-    manifest_path(out, episode_id).unlink(missing_ok=True)
-
-
-def _record(job: TrialJob, episode_id: str, digest: str, row: dict[str, Any], previous: dict[str, Any] | None) -> None:
-    """Writes the manifest of a converted episode, keeping formats an earlier run of the same
-    inputs wrote (``--format mcap`` then ``--format parquet`` gives both)."""
-    formats = set(job.formats)
-    if previous and previous.get("content_hash") == digest and previous.get("converter_version") == __version__:
-        kept = {f for f in previous["formats"] if f not in formats
-                and all(p.exists() for p in expected_outputs(job.out, {**previous, "formats": [f]}))}
-        formats |= kept
-        if "mcap" in kept:
-            row["mcap_path"] = previous["row"]["mcap_path"]
-    write_manifest(job.out, {"episode_id": episode_id, "content_hash": digest, "converter_version": __version__,
-                             "formats": sorted(formats), "size": job.size, "row": row})
-
-
-def _failed(job: TrialJob, episode_id: str, error: Exception) -> TrialResult:
-    remove_episode(job.out, episode_id)
-    if isinstance(error, TrialError):
-        return TrialResult(episode_id, "failed", str(error))
-    return TrialResult(episode_id, "failed", f"{episode_id}: {type(error).__name__}: {error}",
-                       traceback=traceback.format_exc())
-
-
 def convert_one(job: TrialJob) -> TrialResult:
     """Converts one trial (in a worker process); never raises but for interruptions."""
-    episode_id = job.path.name
+    episode_id, digest = job.path.name, None
     try:
-        if job.source is None:
-            raise TrialError(f"{episode_id}: not a trial of any known source ({TRIAL_HINT})")
+        if job.problem is not None or job.source is None:
+            raise TrialError(job.problem or f"{episode_id}: no source")
+        _check_name(episode_id, job.out)
         inputs = trial_inputs(job)
         digest = content_hash(inputs)
         previous = read_manifest(job.out, episode_id)
@@ -198,16 +217,16 @@ def convert_one(job: TrialJob) -> TrialResult:
             episode = SOURCES[job.source].convert_trial(trial, writer, size=job.size, options=job.options)
             episode.inputs, episode.converter_version = inputs, __version__
             episode.report += trial.conflicts()
-            row = writer.finish(episode)
-        _record(job, episode_id, digest, row, previous)
+            _commit(job, episode_id, digest, writer.prepare(episode), writer, previous)
         return TrialResult(episode_id, "converted", report=episode.report)
     except Exception as error:  # noqa: BLE001 - one bad trial never stops the others
-        return _failed(job, episode_id, error)
+        return _failed(job, episode_id, error, digest)
 
 
 def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None], on_start: Callable[[int], None] | None) -> None:
     """Converts a tabular grasp set (one episode per row) in this process."""
     try:
+        check_file(job.path, job.path.name, MAX_DATA_BYTES)
         episodes, report = FILE_SOURCES[job.source].read_table(job.path, job.options)
     except TrialError as error:
         raise InputError(str(error)) from None
@@ -217,11 +236,12 @@ def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None], on_start
     for manifest in read_manifests(job.out):  # rows that left the file leave no episode behind
         name = manifest["episode_id"]
         if name.startswith(f"{job.path.stem}-") and name[len(job.path.stem) + 1:].isdigit() and name not in ids:
-            remove_episode(job.out, name)
+            remove_files([*episode_files(job.out, name), manifest_path(job.out, name)])
     for episode in episodes:
         if not isinstance(episode, Episode):  # this row cannot be read: it fails, the others go on
             collect(_failed(job, episode.episode_id, episode))
             continue
+        digest = None
         try:
             if job.options != ConvertOptions():
                 episode.inputs["#options"] = job.options.digest()
@@ -232,14 +252,45 @@ def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None], on_start
                 continue
             episode.converter_version = __version__
             episode.report = [*report, *episode.report]
-            _record(job, episode.episode_id, digest, write_episode(episode, job.out, job.formats, size=job.size), previous)
+            with EpisodeWriter(job.out, episode.episode_id, job.formats) as writer:
+                fill_writer(writer, episode, size=job.size)
+                _commit(job, episode.episode_id, digest, writer.prepare(episode), writer, previous)
             collect(TrialResult(episode.episode_id, "converted", report=episode.report))
         except Exception as error:  # noqa: BLE001 - one bad row never stops the others
-            collect(_failed(job, episode.episode_id, error))
+            collect(_failed(job, episode.episode_id, error, digest))
 
 
-def _init_worker() -> None:
+# --- the process pool ---------------------------------------------------------------------------
+
+def _init_worker(parent: int) -> None:
+    """Workers: one OpenCV thread each, Ctrl-C left to the parent, and death with the parent."""
     cv2.setNumThreads(1)  # one trial per core: OpenCV's own threads would only compete
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    threading.Thread(target=_exit_with, args=(parent,), daemon=True, name="parent-watch").start()
+
+
+def _exit_with(parent: int) -> None:
+    """Ends this worker when the converting process ends, however it ends (a forkserver's
+    workers are not its children, so the kernel would not tell them)."""
+    try:
+        fd = os.pidfd_open(parent)
+    except (AttributeError, OSError):  # no pidfd (not Linux): poll
+        while _alive(parent):
+            time.sleep(0.5)
+    else:
+        select.select([fd], [], [])  # readable once the process has exited
+    os._exit(1)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _pool_context() -> multiprocessing.context.BaseContext:
@@ -256,9 +307,23 @@ def _pool_context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stops a pool at once: pending trials cancelled, running ones killed (their temporaries
+    are removed by the caller, under the lock)."""
+    processes = list(getattr(pool, "_processes", {}).values())  # the executor offers no terminate
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.kill()
+    for process in processes:
+        process.join()
+    pool.shutdown(wait=True)
+
+
 def _run_pool(jobs: list[TrialJob], workers: int, on_result: Callable[[TrialResult], None]) -> None:
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_init_worker) as pool:
-        futures = {pool.submit(convert_one, job): job for job in jobs}
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_init_worker,
+                               initargs=(os.getpid(),))
+    try:
+        futures: dict[Future[TrialResult], TrialJob] = {pool.submit(convert_one, job): job for job in jobs}
         for future in as_completed(futures):
             try:
                 result = future.result()
@@ -266,7 +331,13 @@ def _run_pool(jobs: list[TrialJob], workers: int, on_result: Callable[[TrialResu
                 name = futures[future].path.name
                 result = TrialResult(name, "failed", f"{name}: its worker process died ({error})")
             on_result(result)
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown(wait=True)
 
+
+# --- convert ------------------------------------------------------------------------------------
 
 def convert(
     src: Path,
@@ -276,58 +347,84 @@ def convert(
     formats: tuple[str, ...] = FORMATS,
     jobs: int = 1,
     overwrite: bool = False,
+    verify: bool = False,
     size: int = DEFAULT_SIZE,
     options: ConvertOptions | None = None,
     on_start: Callable[[int], None] | None = None,
     on_result: Callable[[TrialResult], None] | None = None,
 ) -> ConvertSummary:
-    """Converts a raw session, or one trial folder, into ``out``.
+    """Converts a raw session, one trial folder, or one tabular file into ``out``.
 
     Args:
-        src: A session folder or one trial folder.
+        src: A session folder, one trial folder, or a tabular file.
         out: The output folder.
-        source: ``auto`` or a key of :data:`SOURCES`.
+        source: ``auto`` or a key of :data:`SOURCES` / :data:`FILE_SOURCES`.
         formats: Any of ``mcap``, ``parquet``.
         jobs: Worker processes (1: convert in this process).
         overwrite: Convert again even where the inputs are unchanged.
+        verify: Also re-hash the outputs of unchanged episodes; convert again what differs.
         size: Side of the ML-ready frames in Parquet.
         options: Topics, assessment parameters, tabular columns (:class:`ConvertOptions`).
         on_start: Called with the number of trials found (sizes a progress bar).
         on_result: Called after each trial.
 
     Raises:
-        InputError: ``src`` cannot be read as a session or trial, or ``out`` is not a folder.
+        InputError: ``src`` cannot be read as a session, trial or table, or ``out`` is not a folder.
+        OutputInUse: Another process is converting or annotating into ``out``.
     """
+    options = options or ConvertOptions()
     if src.is_file():
-        return _convert_file(src, out, source=source, formats=formats, overwrite=overwrite, size=size,
-                             options=options or ConvertOptions(), on_start=on_start, on_result=on_result)
-    trials = find_trials(src, source)
-    session = src if len(trials) > 1 or trials[0][0] != src else src.parent
-    try:
-        labels = read_labels_csv(session)
-    except TrialError as error:
-        raise InputError(str(error)) from None
-    names = {path.name for path, _ in trials}
-    orphans = sorted(set(labels) - names) if session == src else []
-    notes = [f"{session.name}/labels.csv: rows for trials that are not in the session: "
-             f"{', '.join(orphans)} (not read)"] if orphans else []
-    _prepare(out)
-    todo = [TrialJob(path, kind, out, tuple(formats), overwrite, size, labels.get(path.name, {}),
-                     options or ConvertOptions()) for path, kind in trials]
+        kind = _file_source(src, source)
+        todo = [TrialJob(src, kind, out, tuple(formats), overwrite, verify, size, {}, options)]
+        notes: list[str] = []
+    else:
+        found = find_trials(src, source, out=out)
+        try:
+            labels = read_labels_csv(found.session)
+        except TrialError as error:
+            raise InputError(str(error)) from None
+        names = {t.path.name for t in found.trials}
+        orphans = sorted(set(labels) - names) if found.session == src else []
+        notes = found.notes + ([f"{found.session.name}/labels.csv: rows for trials that are not in the session: "
+                                f"{', '.join(orphans)} (not read)"] if orphans else [])
+        todo = [TrialJob(t.path, t.source, out, tuple(formats), overwrite, verify, size,
+                         labels.get(t.path.name, {}), options, t.problem) for t in found.trials]
+    _make_folder(out)
+    results, collect = _collector(on_result)
+    with output_lock(out):
+        _remove_temporaries(out)
+        try:
+            if src.is_file():
+                convert_rows(todo[0], collect, on_start)
+            else:
+                _convert_trials(todo, jobs, collect, on_start)
+        finally:
+            _remove_temporaries(out)
+            _write_episodes_table(out)
+    return ConvertSummary(sorted(results, key=lambda r: r.episode_id), out, notes)
+
+
+def _convert_trials(todo: list[TrialJob], jobs: int, collect: Callable[[TrialResult], None],
+                    on_start: Callable[[int], None] | None) -> None:
     if on_start:
         on_start(len(todo))
-    results, collect = _collector(on_result)
-    try:
-        workers = min(jobs, len(todo))
-        if workers <= 1:
-            _init_worker()
-            for job in todo:
-                collect(convert_one(job))
-        else:
-            _run_pool(todo, workers, collect)
-    finally:
-        _write_episodes_table(out)
-    return ConvertSummary(sorted(results, key=lambda r: r.episode_id), out, notes)
+    workers = min(jobs, len(todo))
+    if workers > 1:
+        _run_pool(todo, workers, collect)
+        return
+    cv2.setNumThreads(1)
+    for job in todo:
+        collect(convert_one(job))
+
+
+def _file_source(src: Path, source: str) -> str:
+    kind = source if source in FILE_SOURCES else next(
+        (name for name, module in FILE_SOURCES.items() if source == "auto" and module.detect_file(src)), None)
+    if kind is None:
+        known = ", ".join(FILE_SOURCES) or "none"
+        raise InputError(f"{src}: a file converts only as a tabular grasp set (--source {known}), "
+                         "a session or trial is a folder")
+    return kind
 
 
 def _collector(on_result: Callable[[TrialResult], None] | None
@@ -343,11 +440,20 @@ def _collector(on_result: Callable[[TrialResult], None] | None
     return results, collect
 
 
-def _prepare(out: Path) -> None:
+def _make_folder(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(out)
+
+
+def _own_folders(out: Path) -> list[Path]:
+    """The folders of OUT that hold our files (and may hold our temporaries)."""
+    dataset = out / "dataset"
+    return [out, out / "episodes", dataset, out / STATE_DIR, *(dataset / t for t in table_names()[1:])]
+
+
+def _remove_temporaries(out: Path) -> None:
+    remove_stale_temporaries(_own_folders(out))
 
 
 def _write_episodes_table(out: Path) -> None:
@@ -355,22 +461,3 @@ def _write_episodes_table(out: Path) -> None:
     rows = [m["row"] for m in read_manifests(out) if "parquet" in m["formats"]]
     if rows or (out / "dataset").exists():
         write_episodes_table(out / "dataset", rows)
-
-
-def _convert_file(src: Path, out: Path, *, source: str, formats: tuple[str, ...], overwrite: bool, size: int,
-                  options: ConvertOptions, on_start: Callable[[int], None] | None,
-                  on_result: Callable[[TrialResult], None] | None) -> ConvertSummary:
-    """Converts one tabular file: every row an episode."""
-    kind = source if source in FILE_SOURCES else next(
-        (name for name, module in FILE_SOURCES.items() if source == "auto" and module.detect_file(src)), None)
-    if kind is None:
-        known = ", ".join(FILE_SOURCES) or "none"
-        raise InputError(f"{src}: a file converts only as a tabular grasp set (--source {known}), "
-                         "a session or trial is a folder")
-    _prepare(out)
-    results, collect = _collector(on_result)
-    try:
-        convert_rows(TrialJob(src, kind, out, tuple(formats), overwrite, size, {}, options), collect, on_start)
-    finally:
-        _write_episodes_table(out)
-    return ConvertSummary(results, out)

@@ -67,7 +67,7 @@ class Frame:
 StreamSource = pd.DataFrame | Callable[[], pd.DataFrame]
 
 
-@dataclass
+@dataclass(eq=False)
 class Episode:
     """One grasp: its labels, phases and streams.
 
@@ -99,6 +99,18 @@ class Episode:
         if self.label not in (None, *LABELS):
             raise ValueError(f"{self.episode_id}: label must be stable, unstable or None, not {self.label!r}")
         self._cache: dict[str, pd.DataFrame] = {}
+
+    def __eq__(self, other: object) -> bool:
+        """Equal when the descriptive fields, the stream names and every stream's samples are."""
+        if not isinstance(other, Episode):
+            return NotImplemented
+        fields = ("episode_id", "source", "object", "label", "meta", "phases", "phases_method", "inputs", "report",
+                  "converter_version")
+        return (all(getattr(self, f) == getattr(other, f) for f in fields)
+                and list(self.sources) == list(other.sources)
+                and all(self.stream(s).equals(other.stream(s)) for s in self.sources))
+
+    __hash__ = None  # type: ignore[assignment]  # mutable
 
     @property
     def prototype(self) -> int | None:

@@ -1,41 +1,73 @@
-"""Checks episodes and datasets against ``schemas/``: every problem, one line each."""
+"""Checks episodes and datasets against ``schemas/``, their CRCs and page checksums, and a convert
+output's files against its manifests: every problem, one line each, naming the file.
+
+Every file is checked even when another one cannot be read; bad file contents never raise.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import zlib
 from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, BinaryIO
 
 import numpy as np
-import pandas as pd
-import pyarrow.parquet as pq
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
+import pyarrow as pa
+from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, McapRecord, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from tactile_data.episode import LABELS, PHASES
+from tactile_data.errors import EpisodeFileError
 from tactile_data.formats.episode_record import FIELDS
-from tactile_data.formats.mcap_episode import METADATA_NAME
-from tactile_data.formats.parquet_dataset import EPISODES_FILE, table_of_stream
+from tactile_data.formats.mcap_episode import METADATA_NAME, mcap_errors, mcap_size
+from tactile_data.formats.parquet_dataset import EPISODES_FILE, read_episode_rows, read_parquet, table_of_stream
 from tactile_data.formats.ros_messages import LONG_STREAMS, ns_of
 from tactile_data.locate import Located
+from tactile_data.manifest import STATE_DIR, output_problems, read_manifests
 from tactile_data.schemas import msgdef, table_names, table_schema, typestore
 
-__all__ = ["validate", "validate_dataset", "validate_mcap"]
+__all__ = ["convert_output", "validate", "validate_dataset", "validate_mcap", "validate_outputs"]
+
+FOOTER_TAIL = 4 + 8  # the footer's summary CRC field and the closing magic
+FOOTER_FIELDS = 1 + 8 + 8 + 8  # the footer's opcode, length and offsets: what its CRC covers without a summary
 
 
 def validate(located: Located) -> list[str]:
-    """Returns every problem found in the MCAP files and the dataset of a located PATH."""
-    problems = [p for path in located.mcaps for p in validate_mcap(path)]
+    """Returns every problem found under a located PATH: its MCAP files, its dataset, and, for a
+    convert output, its files against their manifests. Files are named relative to the output
+    (or to PATH)."""
+    out = convert_output(located)
+    base = out or located.root
+    problems = [p for path in located.mcaps for p in validate_mcap(path, _relative(path, base))]
     if located.dataset is not None:
-        problems += validate_dataset(located.dataset)
+        problems += validate_dataset(located.dataset, base)
+    if out is not None:
+        problems += validate_outputs(out)
     return problems
 
 
+def convert_output(located: Located) -> Path | None:
+    """Returns the convert output (the folder holding ``.tactile-data/``) that a located PATH is
+    or whose dataset it names; ``None`` otherwise."""
+    candidates = [located.root, *([located.dataset.parent] if located.dataset is not None else [])]
+    return next((c for c in candidates if (c / STATE_DIR).is_dir()), None)
+
+
+def _relative(path: Path, base: Path) -> str:
+    return path.relative_to(base).as_posix() if path.is_relative_to(base) else path.name
+
+
+def _unreadable(where: str, error: OSError) -> str:
+    return f"{where}: cannot be read ({error.strerror or error})"
+
+
 def _phase_problems(where: str, phases: dict[str, list[int]]) -> list[str]:
-    problems = []
+    problems = [f"{where}: unknown phase {name!r}" for name in sorted(set(phases) - set(PHASES))]
     bounds = [phases[p] for p in PHASES if p in phases]
-    for name in set(phases) - set(PHASES):
-        problems.append(f"{where}: unknown phase {name!r}")
     for start, end in bounds:
         if start > end:
             problems.append(f"{where}: a phase ends before it starts ({start} > {end})")
@@ -45,132 +77,327 @@ def _phase_problems(where: str, phases: dict[str, list[int]]) -> list[str]:
     return problems
 
 
-def validate_mcap(path: Path) -> list[str]:
-    """Checks one MCAP episode: profile, schemas, messages, times, metadata record."""
-    name = path.name
+# --- MCAP ------------------------------------------------------------------------------------
+
+class _MessageChecks:
+    """Counts, per kind, the messages without a channel or schema, that do not deserialise, whose
+    times disagree, or that are out of time order."""
+
+    def __init__(self) -> None:
+        self.store = typestore()
+        self.last: dict[str, int] = defaultdict(lambda: -1)
+        self.bad: dict[str, int] = defaultdict(int)
+
+    def add(self, schema: Schema | None, channel: Channel | None, message: Message) -> None:
+        if channel is None or schema is None:
+            self.bad["no channel or schema for the messages' channel id" if channel is None
+                     else f"{channel.topic}: no schema"] += 1
+            return
+        try:
+            msg = self.store.deserialize_cdr(message.data, schema.name)
+        except Exception:  # noqa: BLE001 - any decoding failure is a finding
+            self.bad[f"{channel.topic}: does not deserialise as {schema.name}"] += 1
+            return
+        stamp = ns_of(msg.header.stamp) if hasattr(msg, "header") else message.log_time
+        if not message.log_time == message.publish_time == stamp:
+            self.bad[f"{channel.topic}: log_time, publish_time and header.stamp differ"] += 1
+        if message.log_time < self.last[channel.topic]:
+            self.bad[f"{channel.topic}: messages out of time order"] += 1
+        self.last[channel.topic] = message.log_time
+
+    def problems(self, name: str) -> list[str]:
+        return [f"{name}: {what} ({count} messages)" for what, count in self.bad.items()]
+
+
+@dataclass
+class _McapScan:
+    """What one pass over every record of an MCAP file found."""
+
+    profile: str | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: list[dict[str, str]] = field(default_factory=list)
+    chunk_indexes: int = 0
+    unchecked_chunks: int = 0
+    data_crc: int = 0
+    footer: Footer | None = None
+    messages: _MessageChecks = field(default_factory=_MessageChecks)
+
+    def add(self, record: McapRecord) -> None:
+        if isinstance(record, Chunk):
+            self.unchecked_chunks += record.uncompressed_crc == 0
+            for inner in breakup_chunk(record, validate_crc=True):
+                self.add(inner)
+        elif isinstance(record, Message):
+            channel = self.channels.get(record.channel_id)
+            self.messages.add(self.schemas.get(channel.schema_id) if channel else None, channel, record)
+        elif isinstance(record, Header):
+            self.profile = record.profile
+        elif isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Metadata) and record.name == METADATA_NAME:
+            self.metadata.append(record.metadata)
+        elif isinstance(record, ChunkIndex):
+            self.chunk_indexes += 1
+        elif isinstance(record, DataEnd):
+            self.data_crc = record.data_section_crc
+        elif isinstance(record, Footer):
+            self.footer = record
+
+
+def _scan_mcap(f: BinaryIO) -> _McapScan:
+    """Reads every record, checking the chunk and data-section CRCs as it goes."""
+    scan = _McapScan()
+    for record in StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=mcap_size(f)).records:
+        scan.add(record)
+    return scan
+
+
+def _summary_crc_matches(f: BinaryIO, footer: Footer) -> bool:
+    end = os.fstat(f.fileno()).st_size - FOOTER_TAIL
+    f.seek(footer.summary_start or end - FOOTER_FIELDS)
+    return zlib.crc32(f.read(end - f.tell())) == footer.summary_crc
+
+
+def _crc_problems(name: str, f: BinaryIO, scan: _McapScan) -> list[str]:
+    assert scan.footer is not None  # the scan ends at the footer
+    if scan.footer.summary_crc and not _summary_crc_matches(f, scan.footer):
+        return [f"{name}: summary CRC mismatch: the file is corrupt"]
+    unchecked = [part for part, missing in (("the data section", not scan.data_crc),
+                                            (f"{scan.unchecked_chunks} chunk(s)", scan.unchecked_chunks),
+                                            ("the summary", not scan.footer.summary_crc)) if missing]
+    if unchecked:
+        return [f"{name}: no CRC for {', '.join(unchecked)}: corruption there cannot be detected "
+                "(convert again with --overwrite)"]
+    return []
+
+
+def validate_mcap(path: Path, name: str | None = None) -> list[str]:
+    """Checks one MCAP episode: its CRCs (chunks, data section, summary), profile, schemas,
+    messages, times and metadata record.
+
+    Args:
+        path: The file.
+        name: How problems name it (default: its file name).
+    """
+    name = name or path.name
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            header = reader.get_header()
-            summary = reader.get_summary()
-            metadata = [m for m in reader.iter_metadata() if m.name == METADATA_NAME]
-            problems = [] if header.profile == "ros2" else [f"{name}: profile is {header.profile!r}, not 'ros2'"]
-            if summary is None or not summary.chunk_indexes:
-                problems.append(f"{name}: no summary with chunk indexes")
-            problems += _check_schemas(name, summary)
-            problems += _check_messages(name, reader)
-    except (McapError, OSError, ValueError, EOFError) as error:
-        return [f"{name}: cannot read as MCAP ({error})"]
-    if not metadata:
+        with open(path, "rb") as f, mcap_errors(path):
+            scan = _scan_mcap(f)
+            problems = _crc_problems(name, f, scan)
+    except EpisodeFileError as error:
+        return [f"{name}: {error.problem}"]
+    except OSError as error:
+        return [_unreadable(name, error)]
+    if scan.profile != "ros2":
+        problems.append(f"{name}: profile is {scan.profile!r}, not 'ros2'")
+    if not scan.chunk_indexes:
+        problems.append(f"{name}: no summary with chunk indexes")
+    problems += _schema_definition_problems(name, scan)
+    problems += scan.messages.problems(name)
+    if not scan.metadata:
         return [*problems, f"{name}: no {METADATA_NAME} metadata record"]
-    fields = metadata[0].metadata
-    missing = [f for f in (*FIELDS, "prototype", "content_hash") if f not in fields]
-    if missing:
-        problems.append(f"{name}: metadata record lacks {', '.join(missing)}")
-        return problems
-    values = {k: json.loads(v) for k, v in fields.items()}
-    if values["label"] not in (None, *LABELS):
-        problems.append(f"{name}: label {values['label']!r} is not stable, unstable or null")
-    if values["episode_id"] != path.stem:
-        problems.append(f"{name}: episode_id {values['episode_id']!r} does not match the file name")
-    return problems + _phase_problems(name, values["phases"])
+    return problems + _metadata_problems(name, path.stem, scan.metadata[0])
 
 
-def _check_schemas(name: str, summary: object) -> list[str]:
+def _schema_definition_problems(name: str, scan: _McapScan) -> list[str]:
     problems = []
     store = typestore()
-    for schema in getattr(summary, "schemas", {}).values():
+    for schema in scan.schemas.values():
         if schema.encoding != "ros2msg":
             problems.append(f"{name}: schema {schema.name} is {schema.encoding!r}, not ros2msg")
         elif schema.name not in store.types:
             problems.append(f"{name}: schema {schema.name} is not a ROS 2 or tactile_msgs type")
         elif schema.data.decode() != msgdef(schema.name):
             problems.append(f"{name}: schema {schema.name} differs from its definition in schemas/")
-    for channel in getattr(summary, "channels", {}).values():
+    for channel in scan.channels.values():
         if channel.message_encoding != "cdr":
             problems.append(f"{name}: {channel.topic} is {channel.message_encoding!r}, not cdr")
     return problems
 
 
-def _check_messages(name: str, reader: object) -> list[str]:
-    problems: list[str] = []
-    store = typestore()
-    last: dict[str, int] = defaultdict(lambda: -1)
-    bad: dict[str, int] = defaultdict(int)
-    for schema, channel, message in reader.iter_messages(log_time_order=False):  # type: ignore[attr-defined]
-        try:
-            msg = store.deserialize_cdr(message.data, schema.name)
-        except Exception:  # noqa: BLE001 - any decoding failure is a finding
-            bad[f"{channel.topic}: does not deserialise as {schema.name}"] += 1
-            continue
-        stamp = ns_of(msg.header.stamp) if hasattr(msg, "header") else message.log_time
-        if not message.log_time == message.publish_time == stamp:
-            bad[f"{channel.topic}: log_time, publish_time and header.stamp differ"] += 1
-        if message.log_time < last[channel.topic]:
-            bad[f"{channel.topic}: messages out of time order"] += 1
-        last[channel.topic] = message.log_time
-    problems += [f"{name}: {what} ({count} messages)" for what, count in bad.items()]
-    return problems
-
-
-def _schema_problems(where: str, table: str, path: Path) -> list[str]:
-    expected = table_schema(table)
-    actual = pq.read_schema(path)
+def _metadata_problems(name: str, stem: str, fields: dict[str, str]) -> list[str]:
+    missing = [f for f in (*FIELDS, "prototype", "content_hash") if f not in fields]
+    if missing:
+        return [f"{name}: metadata record lacks {', '.join(missing)}"]
+    try:
+        values = {k: json.loads(v) for k, v in fields.items()}
+    except ValueError:
+        return [f"{name}: metadata record is not JSON"]
+    phases = values["phases"]
+    if not isinstance(phases, dict) or not all(_is_bounds(b) for b in phases.values()):
+        return [f"{name}: metadata phases are not {{phase: [start_ns, end_ns]}}"]
     problems = []
-    for field in expected:
-        if field.name not in actual.names:
-            problems.append(f"{where}: lacks column {field.name}")
-        elif not actual.field(field.name).type.equals(field.type):
-            problems.append(f"{where}: column {field.name} is {actual.field(field.name).type}, not {field.type}")
+    if values["label"] not in (None, *LABELS):
+        problems.append(f"{name}: label {values['label']!r} is not stable, unstable or null")
+    if values["episode_id"] != stem:
+        problems.append(f"{name}: episode_id {values['episode_id']!r} does not match the file name")
+    return problems + _phase_problems(name, phases)
+
+
+def _is_bounds(value: object) -> bool:
+    return isinstance(value, list) and len(value) == 2 and all(isinstance(t, int) for t in value)
+
+
+# --- Parquet ---------------------------------------------------------------------------------
+
+def _schema_problems(where: str, table: str, actual: pa.Schema) -> list[str]:
+    expected = table_schema(table)
+    problems = []
+    for column in expected:
+        if column.name not in actual.names:
+            problems.append(f"{where}: lacks column {column.name}")
+        elif not actual.field(column.name).type.equals(column.type):
+            problems.append(f"{where}: column {column.name} is {actual.field(column.name).type}, not {column.type}")
     extra = set(actual.names) - set(expected.names)
     if extra:
         problems.append(f"{where}: columns not in schemas/tables/{table}.json: {', '.join(sorted(extra))}")
     return problems
 
 
-def validate_dataset(root: Path) -> list[str]:
-    """Checks a Parquet dataset: every table against its layout, keys, counts, phases."""
-    episodes_path = root / EPISODES_FILE
-    problems = _schema_problems(EPISODES_FILE, "episodes", episodes_path)
-    if problems:
-        return problems
-    episodes = pq.read_table(episodes_path).to_pandas()
-    ids = set(episodes["episode_id"])
-    if len(ids) != len(episodes):
-        problems.append(f"{EPISODES_FILE}: episode_id is not unique")
-    for _, row in episodes.iterrows():
-        where = f"{EPISODES_FILE}: {row['episode_id']}"
-        if not pd.isna(row["label"]) and row["label"] not in LABELS:
-            problems.append(f"{where}: label {row['label']!r} is not stable, unstable or null")
-        phases = {p: [row[f"{p}_start_ns"], row[f"{p}_end_ns"]] for p in PHASES if not np.isnan(row[f"{p}_start_ns"])}
-        problems += _phase_problems(where, phases)
-    for table in table_names()[1:]:
-        counts: dict[str, int] = defaultdict(int)
-        for path in sorted((root / table).glob("*.parquet")) if (root / table).is_dir() else []:
-            where = f"{table}/{path.name}"
-            schema_problems = _schema_problems(where, table, path)
-            problems += schema_problems
-            if schema_problems:
-                continue
-            data = pq.read_table(path).to_pandas()
-            if set(data["episode_id"]) - {path.stem}:
-                problems.append(f"{where}: holds rows of other episodes")
-            if path.stem not in ids:
-                problems.append(f"{where}: episode {path.stem} is not in {EPISODES_FILE}")
-            groups = data.groupby("camera") if table == "frames" else [(None, data)]
-            for camera, part in groups:
-                stream = table if camera is None else f"tactip_{camera}"
-                if np.any(np.diff(part["t_ns"].to_numpy()) < 0):
-                    problems.append(f"{where}: {stream} t_ns is not sorted")
-                counts[f"{path.stem}/{stream}"] = part["t_ns"].nunique() if table in LONG_STREAMS else len(part)
-            if table == "frames":
-                sizes = data["pixels"].map(len).to_numpy()
-                if np.any(sizes != data["height"].to_numpy() * data["width"].to_numpy()):
-                    problems.append(f"{where}: pixels do not match height x width")
-        for _, row in episodes.iterrows():
-            for column in (c for c in episodes.columns if c.endswith("_count") and table_of_stream(c[:-6]) == table):
-                stream = column[:-6]
-                if not np.isnan(row[column]) and counts.get(f"{row['episode_id']}/{stream}", 0) != row[column]:
-                    problems.append(f"{EPISODES_FILE}: {row['episode_id']} lists {int(row[column])} {stream} samples, "
-                                    f"{table}/ holds {counts.get(row['episode_id'] + '/' + stream, 0)}")
+def _read_table(path: Path, table: str, where: str) -> tuple[pa.Table | None, list[str]]:
+    """Reads a whole table file and checks its layout; the table is ``None`` when it cannot be
+    read or has the wrong layout."""
+    try:
+        data = read_parquet(path)
+    except EpisodeFileError as error:
+        return None, [f"{where}: {error.problem}"]
+    except OSError as error:
+        return None, [_unreadable(where, error)]
+    problems = _schema_problems(where, table, data.schema)
+    return (None if problems else data), problems
+
+
+def _episode_row_problems(where: str, rows: list[dict[str, Any]]) -> list[str]:
+    problems = [] if len({r["episode_id"] for r in rows}) == len(rows) else [f"{where}: episode_id is not unique"]
+    for row in rows:
+        at = f"{where}: {row['episode_id']}"
+        if row["label"] not in (None, *LABELS):
+            problems.append(f"{at}: label {row['label']!r} is not stable, unstable or null")
+        phases = {p: [row[f"{p}_start_ns"], row[f"{p}_end_ns"]] for p in PHASES if row[f"{p}_start_ns"] is not None}
+        problems += _phase_problems(at, phases)
     return problems
+
+
+def _stream_table_problems(where: str, table: str, episode_id: str, data: pa.Table,
+                           counts: dict[tuple[str, str], int]) -> list[str]:
+    """Checks one episode's file of a stream table; records its sample counts per stream."""
+    df = data.to_pandas()
+    problems = [f"{where}: holds rows of other episodes"] if set(df["episode_id"]) - {episode_id} else []
+    for camera, part in df.groupby("camera") if table == "frames" else [(None, df)]:
+        stream = table if camera is None else f"tactip_{camera}"
+        if np.any(np.diff(part["t_ns"].to_numpy()) < 0):
+            problems.append(f"{where}: {stream} t_ns is not sorted")
+        counts[episode_id, stream] = part["t_ns"].nunique() if table in LONG_STREAMS else len(part)
+    sizes = df["pixels"].map(len, na_action="ignore").to_numpy() if table == "frames" else None
+    if sizes is not None and np.any(sizes != df["height"].to_numpy() * df["width"].to_numpy()):
+        problems.append(f"{where}: pixels do not match height x width")
+    return problems
+
+
+def _count_problems(where: str, rows: list[dict[str, Any]], counts: dict[tuple[str, str], int],
+                    unread: set[tuple[str, str]], prefix: str) -> list[str]:
+    """Compares the sample counts that episode rows list with those the stream tables hold
+    (``prefix``: how problems name the dataset folder)."""
+    problems = []
+    for row in rows:
+        for column, listed in row.items():
+            stream = column.removesuffix("_count")
+            if stream == column or listed is None or (row["episode_id"], table_of_stream(stream)) in unread:
+                continue
+            held = counts.get((row["episode_id"], stream), 0)
+            if held != listed:
+                problems.append(f"{where}: {row['episode_id']} lists {listed} {stream} samples, "
+                                f"{prefix}{table_of_stream(stream)}/ holds {held}")
+    return problems
+
+
+def validate_dataset(root: Path, base: Path | None = None) -> list[str]:
+    """Checks a Parquet dataset: that every file reads whole (page checksums included), every
+    table against its layout, keys, sample counts and phases.
+
+    Args:
+        root: The ``dataset/`` folder.
+        base: The folder that problems name files relative to (default: ``root``).
+    """
+    base = base or root
+    where = _relative(root / EPISODES_FILE, base)
+    episodes, problems = _read_table(root / EPISODES_FILE, "episodes", where)
+    rows = episodes.to_pylist() if episodes is not None else None
+    ids = {r["episode_id"] for r in rows} if rows is not None else set()
+    if rows is not None:
+        problems += _episode_row_problems(where, rows)
+    counts: dict[tuple[str, str], int] = {}
+    unread: set[tuple[str, str]] = set()
+    for table in table_names()[1:]:
+        for path in sorted(p for p in (root / table).glob("*.parquet") if not p.name.startswith(".")):
+            at = _relative(path, base)
+            data, table_problems = _read_table(path, table, at)
+            problems += table_problems
+            if data is None:
+                unread.add((path.stem, table))
+                continue
+            problems += _stream_table_problems(at, table, path.stem, data, counts)
+            if rows is not None and path.stem not in ids:
+                problems.append(f"{at}: episode {path.stem} is not in {EPISODES_FILE}")
+    if rows is not None:
+        prefix = "" if root == base else f"{_relative(root, base)}/"
+        problems += _count_problems(where, rows, counts, unread, prefix)
+    return problems
+
+
+# --- manifests -------------------------------------------------------------------------------
+
+def _episode_files(out: Path) -> Iterable[Path]:
+    """The per-episode files of a convert output: ``episodes/*.mcap`` and ``dataset/<table>/*.parquet``."""
+    folders = [(out / "episodes", "*.mcap"), *((out / "dataset" / t, "*.parquet") for t in table_names()[1:])]
+    return sorted(p for folder, pattern in folders for p in folder.glob(pattern) if not p.name.startswith("."))
+
+
+def validate_outputs(out: Path) -> list[str]:
+    """Checks a convert output against its manifests: every listed output's size and SHA-256,
+    the episodes table's rows, manifests that cannot be read, and episode files that no manifest
+    lists."""
+    manifests = read_manifests(out)
+    readable = {m["episode_id"] for m in manifests}
+    unreadable = {p.stem for p in (out / STATE_DIR).glob("*.json") if not p.name.startswith(".")} - readable
+    problems = [f"{STATE_DIR}/{stem}.json: unreadable or malformed manifest (run convert again)"
+                for stem in sorted(unreadable)]
+    for manifest in manifests:
+        problems += output_problems(out, manifest, rehash=True)
+    listed = {rel for manifest in manifests for rel in manifest["outputs"]}
+    for path in _episode_files(out):
+        rel = path.relative_to(out).as_posix()
+        if rel not in listed and path.stem not in unreadable:
+            problems.append(f"{rel}: not listed in any manifest (an interrupted convert? run convert again)")
+    return problems + _episode_table_problems(out, manifests, unreadable)
+
+
+def _episode_table_problems(out: Path, manifests: list[dict[str, Any]], unreadable: set[str]) -> list[str]:
+    """Compares ``dataset/episodes.parquet`` with the rows that the manifests of its episodes record."""
+    where = f"dataset/{EPISODES_FILE}"
+    expected = {m["episode_id"]: m["row"] for m in manifests if "parquet" in m["formats"]}
+    try:
+        actual = {row["episode_id"]: row for row in read_episode_rows(out / "dataset")}
+    except FileNotFoundError:
+        return [f"{where}: missing (the manifests list {len(expected)} episodes in Parquet)"] if expected else []
+    except (OSError, ValueError):  # unreadable: validate_dataset reports it
+        return []
+    columns = table_schema("episodes").names
+    problems = []
+    for episode_id in sorted(expected.keys() - actual.keys()):
+        problems.append(f"{where}: lacks {episode_id}, which its manifest lists (run convert again)")
+    for episode_id in sorted(actual.keys() - expected.keys() - unreadable):
+        problems.append(f"{where}: {episode_id} has no Parquet episode in any manifest "
+                        "(a stale row? run convert again)")
+    for episode_id in sorted(actual.keys() & expected.keys()):
+        differ = [c for c in columns if not _same(actual[episode_id].get(c), expected[episode_id].get(c))]
+        if differ:
+            problems.append(f"{where}: the row of {episode_id} differs from its manifest in {', '.join(differ)}")
+    return problems
+
+
+def _same(a: object, b: object) -> bool:
+    return a == b or (a != a and b != b)  # NaN is NaN

@@ -83,7 +83,7 @@ def test_validate_finds_a_tampered_table(out, tmp_path, capsys):
     table = pq.read_table(imu)
     pq.write_table(table.set_column(1, "t_ns", pa.array(table["t_ns"].to_numpy().astype("float64"))), imu)
     assert main(["validate", str(copy)]) == 1
-    assert "problem: imu/trial_000.parquet: column t_ns is double, not int64" in capsys.readouterr().out
+    assert "problem: dataset/imu/trial_000.parquet: column t_ns is double, not int64" in capsys.readouterr().out
 
 
 def test_validate_finds_a_damaged_mcap(out, tmp_path, capsys):

@@ -189,7 +189,7 @@ def test_manual_phases_win(raw, tmp_path):
     trial = raw / "trial_000"
     start = json.loads((trial / "trial.json").read_text())["start_time_ns"]
     manual = {"approach": [start, start + 10**9], "grasp": [start + 10**9, start + 2 * 10**9],
-              "lift": [start + 2 * 10**9, start + 3 * 10**9]}
+              "lift": [start + 2 * 10**9, start + 2 * 10**9 + 900_000_000]}  # the last frame: 2.967 s
     (trial / "phases.json").write_text(json.dumps(manual))
     convert(trial, tmp_path / "out")
     episode = td.read_episode(tmp_path / "out" / "episodes" / "trial_000.mcap")
@@ -245,8 +245,9 @@ def test_labels_csv_fills_in_and_trial_json_wins_and_changes_are_seen(raw, tmp_p
 def test_a_session_folder_that_is_no_trial_fails_loudly(raw, tmp_path):
     (raw / "trial_001" / "tactip_0.avi").rename(raw / "trial_001" / "camera.avi")
     summary = convert(raw, tmp_path / "out")
-    assert [(r.episode_id, r.error) for r in summary.failed] == [
-        ("trial_001", "trial_001: not a trial of any known source (an exo trial needs tactip_0.<mp4|avi|mkv|mov>)")]
+    [failed] = summary.failed
+    assert failed.episode_id == "trial_001"
+    assert failed.error.startswith("trial_001: not a trial of any known source (exo needs tactip_0.<mp4|avi|mkv|mov>;")
 
 
 def test_a_trial_that_now_fails_loses_its_old_episode(raw, tmp_path):

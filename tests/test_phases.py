@@ -1,12 +1,25 @@
-"""Phase segmentation on signals with known onsets."""
+"""Phase segmentation on signals with known onsets, its signal cleaning, and manual phases."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from tactile_data.phases import HOLD_REST_NS, SETTLE_S, Signals, closing, load_onset, lift_onset, segment_phases
+from tactile_data.episode import PHASES, REPAIR
+from tactile_data.phases import (
+    HOLD_REST_NS,
+    SETTLE_S,
+    Signals,
+    clean_signals,
+    closing,
+    load_onset,
+    lift_onset,
+    resolve_phases,
+    segment_phases,
+)
 
 T0 = 1_000_000_000_000
 RATE = 100.0
@@ -17,13 +30,14 @@ def min_jerk(t: np.ndarray, t0: float, duration: float) -> np.ndarray:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
-def signals(closing_at: float, lift_at: float, *, seed: int = 0, n_s: float = 6.0) -> tuple[tuple, pd.DataFrame]:
+def signals(closing_at: float, lift_at: float, *, seed: int = 0, n_s: float = 6.0, height: float = 0.15,
+            lift_s: float = 1.2) -> tuple[tuple, pd.DataFrame]:
     rng = np.random.default_rng(seed)
     t = np.arange(0, n_s, 1 / RATE)
     opening = 0.085 - 0.03 * min_jerk(t, closing_at, 0.7) + rng.normal(0, 5e-5, t.size)
-    # vertical acceleration of a 15 cm minimum-jerk lift over 1.2 s
-    s = np.clip((t - lift_at) / 1.2, 0, 1)
-    accel_z = 0.15 / 1.2**2 * (60 * s - 180 * s**2 + 120 * s**3) * ((t >= lift_at) & (t <= lift_at + 1.2))
+    # vertical acceleration of a minimum-jerk lift by ``height`` over ``lift_s``
+    s = np.clip((t - lift_at) / lift_s, 0, 1)
+    accel_z = height / lift_s**2 * (60 * s - 180 * s**2 + 120 * s**3) * ((t >= lift_at) & (t <= lift_at + lift_s))
     t_ns = T0 + (t * 1e9).astype(np.int64)
     displacement = (t_ns, opening)
     imu = pd.DataFrame({"t_ns": t_ns, "linear_acceleration_x": rng.normal(0, 0.02, t.size),
@@ -116,3 +130,233 @@ def test_without_imu_the_finger_load_gives_the_lift():
     phases, notes = segment_phases(Signals(T0, T0 + 6 * 10**9, displacement, None, None, finger_load(None, 0.0)))
     assert phases["lift"][0] == closing(displacement)[1] + int(SETTLE_S * 1e9)
     assert notes == [f"phases: no lift in the IMU or the finger load; lift onset = closing stopped + {SETTLE_S} s"]
+
+
+def test_a_small_closing_is_found_at_its_onset():
+    """A 7 mm closing (81 -> 74 mm, a 75 mm mug) at 0.05 mm noise, quantised to 0.01 mm: a margin
+    from a short rest's smoothed spread alone (too small) made some start 1.5 s early."""
+    t = np.arange(0, 6, 1 / RATE)
+    t_ns = T0 + (t * 1e9).astype(np.int64)
+    for seed in range(60, 80):
+        mm = 81.3 - 7.0 * min_jerk(t, 2.0, 0.5) + np.random.default_rng(seed).normal(0, 0.05, t.size)
+        onset, _ = closing((t_ns, np.round(mm, 2) / 1000))
+        assert abs(onset - (T0 + 2.0e9)) < 100e6, seed
+
+
+def test_the_gentlest_lift_is_found():
+    """10 cm in 1.5 s peaks at 0.26 m/s^2 of upward acceleration."""
+    displacement, imu = signals(1.5, 3.0, height=0.10, lift_s=1.5)
+    phases, notes = segment_phases(Signals(T0, T0 + 6 * 10**9, displacement, imu))
+    assert abs(phases["lift"][0] - (T0 + 3.0e9)) < 67e6 and notes == []
+
+
+# --- cleaning ---------------------------------------------------------------------------------
+
+SPAN = (T0, T0 + 6 * 10**9)
+APERTURE = "phases: aperture (displacement or finger joints)"
+
+
+def clean_phases() -> dict[str, tuple[int, int]]:
+    return segment_phases(Signals(*SPAN, *signals(1.5, 3.0)))[0]
+
+
+def assert_close(phases: dict[str, tuple[int, int]], reference: dict[str, tuple[int, int]], tol_ns: float = 3e6):
+    assert phases.keys() == reference.keys()
+    assert all(abs(a - b) <= tol_ns for p in PHASES for a, b in zip(phases[p], reference[p])), (phases, reference)
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("at_s", [0.1, 1.6, 3.5])  # at rest, in the closing, in the lift
+def test_a_repeated_stamp_is_merged(at_s):
+    """Unmerged, its infinite rate hid the closing's stop: the lift shrank to nothing at the end."""
+    (t, x), imu = signals(1.5, 3.0)
+    k = int(at_s * RATE)
+    phases, notes = segment_phases(Signals(*SPAN, (np.insert(t, k, t[k]), np.insert(x, k, x[k] + 2e-4)), imu))
+    assert_close(phases, clean_phases())
+    assert notes == [f"{APERTURE}: 1 repeated time stamp(s) (2 samples) merged into their mean {REPAIR}"]
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("value", [np.inf, -np.inf, np.nan])
+@pytest.mark.parametrize("at_s", [0.1, 1.3, 2.5])  # at rest, before the closing, in the hold
+def test_a_non_finite_value_is_dropped(value, at_s):
+    """Kept, it spread through the smoothing (a numpy warning, a shifted onset or no phases)."""
+    (t, x), imu = signals(1.5, 3.0)
+    x[int(at_s * RATE)] = value
+    phases, notes = segment_phases(Signals(*SPAN, (t, x), imu))
+    assert_close(phases, clean_phases())
+    assert notes == [f"{APERTURE}: 1 non-finite value(s) dropped {REPAIR}"]
+
+
+def test_a_stamp_far_from_both_neighbours_is_dropped_and_the_limit_is_configurable():
+    (t, x), imu = signals(1.5, 3.0)
+    t[250] += 10**15  # 10^6 s late
+    phases, notes = segment_phases(Signals(*SPAN, (t, x), imu))
+    assert_close(phases, clean_phases())
+    assert notes == [f"{APERTURE}: 1 time stamp(s) more than 60 s from both neighbours dropped {REPAIR}"]
+    _, notes = segment_phases(Signals(*SPAN, (t, x), imu), max_jump_ns=2 * 10**15)
+    assert notes == [f"{APERTURE}: time stamps were not in order; sorted {REPAIR}"]
+
+
+def test_unsorted_samples_are_sorted():
+    (t, x), imu = signals(1.5, 3.0)
+    order = np.arange(len(t))
+    order[[160, 161]] = order[[161, 160]]
+    shuffled = imu.sample(frac=1.0, random_state=0)
+    phases, notes = segment_phases(Signals(*SPAN, (t[order], x[order]), shuffled))
+    assert phases == clean_phases()
+    assert notes == [f"{APERTURE}: time stamps were not in order; sorted {REPAIR}",
+                     f"phases: imu: time stamps were not in order; sorted {REPAIR}"]
+
+
+@pytest.mark.filterwarnings("error")
+def test_imu_repeats_merged_and_infinite_values_absent():
+    displacement, imu = signals(1.5, 3.0)
+    imu = pd.concat([imu, imu.iloc[[320, 330]]]).sort_values("t_ns", kind="stable").reset_index(drop=True)
+    imu.loc[100, "linear_acceleration_z"] = np.inf
+    phases, notes = segment_phases(Signals(*SPAN, displacement, imu))
+    assert_close(phases, clean_phases())
+    assert notes == [f"phases: imu: 1 infinite value(s) dropped {REPAIR}",
+                     f"phases: imu: 2 repeated time stamp(s) (4 samples) merged into their mean {REPAIR}"]
+
+
+def test_cleaning_merges_into_the_mean_and_leaves_clean_signals_alone():
+    t = T0 + np.array([0, 10, 10, 10, 20, 30], np.int64)
+    cleaned, notes = clean_signals(Signals(T0, T0 + 30, load=(t, np.array([1.0, 2.0, 4.0, 6.0, np.nan, 5.0]))))
+    np.testing.assert_array_equal(cleaned.load[0], T0 + np.array([0, 10, 30]))
+    np.testing.assert_array_equal(cleaned.load[1], [1.0, 4.0, 5.0])
+    assert notes == [f"phases: finger load (strain gauges): 1 non-finite value(s) dropped {REPAIR}",
+                     "phases: finger load (strain gauges): 1 repeated time stamp(s) (3 samples) merged into their "
+                     f"mean {REPAIR}"]
+    displacement, imu = signals(1.5, 3.0)
+    cleaned, notes = clean_signals(Signals(*SPAN, displacement, imu))
+    assert notes == [] and cleaned.imu.equals(imu)
+    np.testing.assert_array_equal(cleaned.aperture[1], displacement[1])
+
+
+# --- manual phases ----------------------------------------------------------------------------
+
+S = 10**9
+
+
+def recording(failed: bool = False) -> Signals:
+    """6 s: closing at 1.5 s, lift at 3.0 s; ``failed``: the hand never closes (no phases)."""
+    (t, x), imu = signals(1.5, 3.0)
+    return Signals(*SPAN, (t, np.full_like(x, x[0]) if failed else x), None if failed else imu)
+
+
+def test_no_manual_phases_is_segmentation():
+    for failed in (False, True):
+        phases, notes = segment_phases(recording(failed))
+        assert resolve_phases(None, recording(failed)) == (phases, None if failed else "auto", notes)
+    assert resolve_phases({}, recording())[1] == "auto"
+
+
+def test_all_manual_phases_are_kept_as_given_gaps_included():
+    manual = {"approach": (T0, T0 + S), "grasp": (T0 + 2 * S, T0 + 3 * S), "lift": (T0 + 3 * S, T0 + 5 * S)}
+    assert resolve_phases(manual, recording(failed=True)) == (manual, "manual", [])
+
+
+@pytest.mark.parametrize("failed", [False, True])
+def test_a_manual_grasp_alone_bounds_the_others(failed):
+    phases, method, notes = resolve_phases({"grasp": (T0 + 2 * S, T0 + 4 * S)}, recording(failed))
+    assert phases == {"approach": (T0, T0 + 2 * S), "grasp": (T0 + 2 * S, T0 + 4 * S), "lift": (T0 + 4 * S, SPAN[1])}
+    assert method == "manual" and notes == ["phases: grasp manual; approach, lift filled automatically"]
+
+
+def test_a_manual_approach_ends_where_the_grasp_starts_and_the_automatic_lift_ends_it():
+    lift = clean_phases()["lift"][0]
+    phases, method, notes = resolve_phases({"approach": (T0, T0 + 2 * S)}, recording())
+    assert phases == {"approach": (T0, T0 + 2 * S), "grasp": (T0 + 2 * S, lift), "lift": (lift, SPAN[1])}
+    assert notes == ["phases: approach manual; grasp, lift filled automatically"]
+
+
+def test_a_manual_approach_past_the_automatic_lift_leaves_an_empty_grasp():
+    lift = clean_phases()["lift"][0]
+    phases, _, notes = resolve_phases({"approach": (T0, T0 + 4 * S)}, recording())
+    assert phases == {"approach": (T0, T0 + 4 * S), "grasp": (T0 + 4 * S, T0 + 4 * S), "lift": (T0 + 4 * S, SPAN[1])}
+    assert notes[0] == (f"phases: the automatic lift onset {lift} lies outside [{T0 + 4 * S}, {SPAN[1]}], left by the "
+                        f"manual phases; moved to {T0 + 4 * S}")
+
+
+def test_a_manual_lift_alone_splits_at_the_automatic_grasp_onset():
+    grasp = clean_phases()["grasp"][0]
+    phases, _, _ = resolve_phases({"lift": (T0 + 4 * S, SPAN[1])}, recording())
+    assert phases == {"approach": (T0, grasp), "grasp": (grasp, T0 + 4 * S), "lift": (T0 + 4 * S, SPAN[1])}
+
+
+def test_without_automatic_phases_two_missing_phases_are_left_out():
+    phases, method, notes = resolve_phases({"approach": (T0, T0 + 2 * S)}, recording(failed=True))
+    assert phases == {"approach": (T0, T0 + 2 * S)} and method == "manual"
+    assert notes[-1] == "phases: grasp and lift not filled: no automatic phases to split them"
+
+
+@pytest.mark.parametrize("manual, message", [
+    ({"grasp": (T0 + 3 * S, T0 + 2 * S)}, f"grasp [{T0 + 3 * S}, {T0 + 2 * S}] ends before it starts"),
+    ({"lift": (T0 + 5 * S, T0 + 7 * S)}, f"lift [{T0 + 5 * S}, {T0 + 7 * S}] lies outside the recording "
+                                         f"[{T0}, {T0 + 6 * S}]"),
+    ({"approach": (T0 - 1, T0 + S)}, f"approach [{T0 - 1}, {T0 + S}] lies outside the recording"),
+    ({"approach": (T0, T0 + 2 * S), "lift": (T0 + S, T0 + 3 * S)},
+     f"approach [{T0}, {T0 + 2 * S}] and lift [{T0 + S}, {T0 + 3 * S}] overlap or are out of order"),
+    ({"approach": (T0 + 3 * S, T0 + 4 * S), "grasp": (T0, T0 + S)}, "approach [")  # out of order
+])
+def test_invalid_manual_phases_raise_one_line(manual, message):
+    with pytest.raises(ValueError) as error:
+        resolve_phases(manual, recording())
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+
+
+def random_manual(draw, start: int, end: int) -> dict[str, tuple[int, int]]:
+    """A valid manual subset: six ordered points in the recording (adjacent ones equal or not)."""
+    points = sorted(draw(st.lists(st.integers(start, end), min_size=6, max_size=6)))
+    if draw(st.booleans()):
+        points[2], points[4] = points[1], points[3]
+    names = draw(st.sets(st.sampled_from(PHASES)))
+    return {p: (points[2 * i], points[2 * i + 1]) for i, p in enumerate(PHASES) if p in names}
+
+
+@st.composite
+def recordings_with_manual(draw) -> tuple[Signals, dict[str, tuple[int, int]]]:
+    closing_at = draw(st.floats(1.0, 2.5))
+    (t, x), imu = signals(closing_at, closing_at + draw(st.floats(1.2, 2.0)), seed=draw(st.integers(0, 3)))
+    failed = draw(st.booleans())
+    start = int(t[0]) - draw(st.integers(0, S))
+    end = int(t[-1]) + draw(st.integers(0, S))
+    rec = Signals(start, end, (t, np.full_like(x, x[0]) if failed else x), None if failed else imu)
+    return rec, random_manual(draw, start, end)
+
+
+@settings(max_examples=40, deadline=None)
+@given(recordings_with_manual())
+def test_resolved_phases_are_ordered_inside_contiguous_and_keep_manual_bounds(case):
+    rec, manual = case
+    phases, method, _ = resolve_phases(manual, rec)
+    assert all(phases[p] == b for p, b in manual.items())
+    assert method == ("manual" if manual else "auto" if phases else None)
+    assert list(phases) == [p for p in PHASES if p in phases]
+    assert all(rec.start_ns <= s <= e <= rec.end_ns for s, e in phases.values())
+    for a, b in zip(PHASES, PHASES[1:]):
+        if a in phases and b in phases:
+            assert phases[a][1] <= phases[b][0]
+            assert phases[a][1] == phases[b][0] or (a in manual and b in manual)
+    assert len(phases) == 3 or not segment_phases(rec)[0]
+
+
+@settings(max_examples=40, deadline=None)
+@given(recordings_with_manual(), st.sampled_from(["reversed", "before", "after", "overlap"]), st.data())
+def test_invalid_manual_phases_always_raise(case, fault, data):
+    rec, manual = case
+    phase = data.draw(st.sampled_from(PHASES))
+    start, end = manual.get(phase, (rec.start_ns, rec.start_ns))
+    shift = data.draw(st.integers(1, S))
+    if fault == "overlap":  # ``phase`` and the next one (after the lift: the approach) share 1 ns
+        named = {phase, PHASES[(PHASES.index(phase) + 1) % 3]}
+        first, second = sorted(named, key=PHASES.index)
+        bad = {**manual, first: (rec.start_ns, rec.start_ns + shift + 1), second: (rec.start_ns + shift, rec.end_ns)}
+    else:
+        named = {phase}
+        bad = {**manual, phase: {"reversed": (end + shift, end), "before": (rec.start_ns - shift, end),
+                                 "after": (start, rec.end_ns + shift)}[fault]}
+    with pytest.raises(ValueError) as error:
+        resolve_phases(bad, rec)
+    assert any(p in str(error.value) for p in named) and "\n" not in str(error.value)

@@ -54,6 +54,10 @@ class Columns:
         """The ``k``-th of these messages on its own (numbers as numpy scalars and arrays)."""
         return _pick(self.message, k)
 
+    def take(self, keep: np.ndarray) -> Columns:
+        """These messages where the boolean mask ``keep`` is true, as one group."""
+        return Columns(self.index[keep], _pick(self.message, keep))
+
 
 def _fields(message: Any) -> list[str]:
     """The fields of a rosbags message (not its constants, which are class variables)."""
@@ -64,7 +68,7 @@ def _is_message(value: Any) -> bool:
     return hasattr(value, "__dataclass_fields__")
 
 
-def _pick(value: Any, k: int) -> Any:
+def _pick(value: Any, k: int | np.ndarray) -> Any:
     if isinstance(value, np.ndarray):
         return value[k]
     if isinstance(value, list) and value and not isinstance(value[0], str):

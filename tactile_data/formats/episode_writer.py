@@ -21,15 +21,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from tactile_data.atomic import Stage
 from tactile_data.episode import Episode, is_frame_stream
 from tactile_data.formats.mcap_episode import McapEpisodeWriter
 from tactile_data.formats.parquet_dataset import StreamStats, StreamTableWriter, episode_row, table_of_stream
 from tactile_data.formats.ros_messages import LONG_STREAMS, Message, frame_message, stream_messages
 from tactile_data.frames import DEFAULT_SIZE, preprocess
 from tactile_data.opencv import cv2
-from tactile_data.schemas import table_names
 
-__all__ = ["FORMATS", "EpisodeWriter", "FrameRecord", "mcap_path_of", "write_episode"]
+__all__ = ["FORMATS", "EpisodeWriter", "FrameRecord", "fill_writer", "mcap_path_of", "write_episode"]
 
 FORMATS = ("mcap", "parquet")
 
@@ -55,7 +55,8 @@ def mcap_path_of(out: Path, episode_id: str) -> Path:
 
 
 class EpisodeWriter:
-    """Writes one episode under a convert output ``out``; nothing is in place before :meth:`finish`.
+    """Writes one episode under a convert output ``out``; nothing is in place before
+    :meth:`commit` (or :meth:`finish`), and then every file at once (:class:`Stage`).
 
     Args:
         out: The convert output folder (``episodes/`` and ``dataset/`` go under it).
@@ -67,25 +68,30 @@ class EpisodeWriter:
         self.out, self.episode_id, self.formats = out, episode_id, set(formats)
         self.dataset = out / "dataset"
         self.stats: dict[str, StreamStats] = {}
+        self.stage = Stage()
         self._stack = ExitStack()
         self._mcap = (
-            self._stack.enter_context(McapEpisodeWriter(mcap_path_of(out, episode_id))) if "mcap" in self.formats else None
+            self._stack.enter_context(McapEpisodeWriter(mcap_path_of(out, episode_id), stage=self.stage))
+            if "mcap" in self.formats else None
         )
         self._tables: dict[str, StreamTableWriter] = {}
         self._background = ThreadPoolExecutor(1, thread_name_prefix="parquet") if "parquet" in self.formats else None
         self._written: list[Future[None]] = []  # the background writes of whole streams
         self._pending: deque[Message] = deque()  # sample-stream messages not yet written, by time
         self._sorted = True
-        self._finished = False
+        self._prepared = False
 
     def __enter__(self) -> EpisodeWriter:
         return self
 
     def __exit__(self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None) -> None:
-        """Leaving without :meth:`finish`, or on an exception, puts nothing in place."""
-        if not self._finished and kind is None:
+        """Leaving without :meth:`prepare`, or on an exception, puts nothing in place."""
+        if not self._prepared and kind is None:
             kind, value = Unfinished, Unfinished(f"{self.episode_id}: left without finish()")
-        self._close(kind, value, tb)
+        try:
+            self._close(kind, value, tb)
+        finally:
+            self.stage.discard()  # whatever was not committed
 
     def _close(self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None) -> None:
         """Stops the background writes (waiting for them; dropping those not started when
@@ -99,7 +105,7 @@ class EpisodeWriter:
     def _table(self, stream: str) -> StreamTableWriter:
         table = table_of_stream(stream)
         if table not in self._tables:
-            self._tables[table] = StreamTableWriter(self.dataset, table, self.episode_id)
+            self._tables[table] = StreamTableWriter(self.dataset, table, self.episode_id, stage=self.stage)
             self._stack.enter_context(self._tables[table])
         return self._tables[table]
 
@@ -141,7 +147,18 @@ class EpisodeWriter:
             self._mcap.write(self._pending.popleft())
 
     def finish(self, episode: Episode) -> dict[str, Any]:
-        """Writes the phases and metadata, moves every file into place; returns the episode's row."""
+        """:meth:`prepare`, then :meth:`commit`; returns the episode's row."""
+        row = self.prepare(episode)
+        self.commit()
+        return row
+
+    def commit(self) -> None:
+        """Moves every file of the episode into place (with what else was added to :attr:`stage`)."""
+        self.stage.commit()
+
+    def prepare(self, episode: Episode) -> dict[str, Any]:
+        """Writes the phases and metadata and completes every file, still as temporaries;
+        returns the episode's row."""
         if self._mcap is not None:
             self._flush_until(None)
         for written in self._written:
@@ -151,33 +168,34 @@ class EpisodeWriter:
             start = min((s.first_ns for s in self.stats.values() if s.first_ns is not None), default=0)
             self._mcap.finish(episode, start)
             mcap_rel = str(mcap_path_of(self.out, self.episode_id).relative_to(self.out))
-        self._finished = True
+        self._prepared = True
         self._close(None, None, None)
-        if "parquet" in self.formats:
-            for table in set(table_names()) - {"episodes"} - set(self._tables):
-                (self.dataset / table / f"{self.episode_id}.parquet").unlink(missing_ok=True)
         return episode_row(episode, stats=self.stats, mcap_path=mcap_rel)
 
 
 def write_episode(episode: Episode, out: Path, formats: Iterable[str] = FORMATS, *, size: int = DEFAULT_SIZE) -> dict[str, Any]:
-    """Writes an Episode that holds its streams (e.g. one read back from MCAP); returns its row.
+    """Writes an Episode that holds its streams (e.g. one read back from MCAP); returns its row."""
+    with EpisodeWriter(out, episode.episode_id, formats) as writer:
+        fill_writer(writer, episode, size=size)
+        return writer.finish(episode)
+
+
+def fill_writer(writer: EpisodeWriter, episode: Episode, *, size: int = DEFAULT_SIZE) -> None:
+    """Adds every stream of an Episode that holds them to a writer, frames in time order.
 
     Frames are stored as JPEG in MCAP (JPEG sources pass through) and as the ML-ready
     ``size`` x ``size`` form in Parquet.
     """
-    with EpisodeWriter(out, episode.episode_id, formats) as writer:
-        for stream in episode.sources:
-            df = episode.stream(stream)
-            if not is_frame_stream(stream):
-                writer.add_stream(stream, df)
-        frames = [
-            (int(t), stream, int(i), image)
-            for stream in episode.sources if is_frame_stream(stream)
-            for t, i, image in zip(*(episode.stream(stream)[c] for c in ("t_ns", "frame", "image")))
-        ]
-        for t, stream, index, image in sorted(frames, key=lambda f: f[0]):
-            pixels = np.asarray(image)
-            jpeg = image.data if image.encoding == "jpeg" else cv2.imencode(".jpg", pixels)[1].tobytes()
-            square = pixels.ndim == 2 and pixels.shape == (size, size)
-            writer.add_frame(FrameRecord(stream, index, t, jpeg, pixels if square else preprocess(pixels, size)))
-        return writer.finish(episode)
+    for stream in episode.sources:
+        if not is_frame_stream(stream):
+            writer.add_stream(stream, episode.stream(stream))
+    frames = [
+        (int(t), stream, int(i), image)
+        for stream in episode.sources if is_frame_stream(stream)
+        for t, i, image in zip(*(episode.stream(stream)[c] for c in ("t_ns", "frame", "image")))
+    ]
+    for t, stream, index, image in sorted(frames, key=lambda f: f[0]):
+        pixels = np.asarray(image)
+        jpeg = image.data if image.encoding == "jpeg" else cv2.imencode(".jpg", pixels)[1].tobytes()
+        square = pixels.ndim == 2 and pixels.shape == (size, size)
+        writer.add_frame(FrameRecord(stream, index, t, jpeg, pixels if square else preprocess(pixels, size)))

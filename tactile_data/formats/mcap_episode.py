@@ -5,20 +5,26 @@ One file per episode. Rosbags' AnyReader, Foxglove and Rerun open them as they a
 
 from __future__ import annotations
 
+import os
+import struct
 from collections import defaultdict
-from collections.abc import Iterable
-from contextlib import ExitStack
+from collections.abc import Iterable, Iterator
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
 
 import pandas as pd
-from mcap.reader import make_reader
+import zstandard
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import McapReader, SeekingReader
 from mcap.writer import CompressionType, IndexType, Writer
+from rosbags.serde import SerdeError
 
 from tactile_data import __version__
-from tactile_data.atomic import atomic_path
+from tactile_data.atomic import Stage, atomic_path
 from tactile_data.episode import Episode, is_frame_stream
+from tactile_data.errors import EpisodeFileError, reading
 from tactile_data.formats.episode_record import episode_fields, from_fields
 from tactile_data.formats.ros_messages import (
     EPISODE_INFO,
@@ -33,23 +39,37 @@ from tactile_data.formats.ros_messages import (
 )
 from tactile_data.schemas import msgdef, typestore
 
-__all__ = ["METADATA_NAME", "McapEpisodeWriter", "read_mcap_episode", "rewrite_mcap_episode"]
+__all__ = [
+    "MCAP_ERRORS",
+    "METADATA_NAME",
+    "McapEpisodeWriter",
+    "mcap_errors",
+    "mcap_size",
+    "open_mcap",
+    "read_mcap_episode",
+    "rewrite_mcap_episode",
+]
 
 METADATA_NAME = "tactile_data.episode"
 CHUNK_SIZE = 4 * 1024 * 1024
+# What mcap, zstd and rosbags raise on a truncated or corrupt file (CRC mismatches are ValueErrors).
+MCAP_ERRORS = (McapError, SerdeError, zstandard.ZstdError, struct.error, EOFError, ValueError)
+MIN_SIZE = 8 + 29 + 8  # magic, footer, magic
 
 
 class McapEpisodeWriter:
     """Writes one episode's messages to ``path``, atomically: nothing appears there until
-    :meth:`finish`; an exception inside the ``with`` block leaves the previous file untouched."""
+    :meth:`finish` (with ``stage``, until its commit); an exception inside the ``with`` block
+    leaves the previous file untouched."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, stage: Stage | None = None) -> None:
         self.path = path
         self._stack = ExitStack()
-        tmp = self._stack.enter_context(atomic_path(path))
+        tmp = self._stack.enter_context(atomic_path(path, stage))
         self._file: BinaryIO = self._stack.enter_context(open(tmp, "wb"))
         self._writer = Writer(
-            self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, index_types=IndexType.ALL
+            self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, index_types=IndexType.ALL,
+            enable_data_crcs=True,
         )
         self._writer.start(profile="ros2", library=f"tactile-data {__version__}")
         self._schemas: dict[str, int] = {}
@@ -113,25 +133,46 @@ class McapEpisodeWriter:
         self._stack.close()
 
 
+def mcap_errors(path: Path) -> AbstractContextManager[None]:
+    """Turns what a truncated or corrupt MCAP file raises inside the block into an
+    :class:`EpisodeFileError` naming ``path``."""
+    return reading(path, "an MCAP episode", MCAP_ERRORS)
+
+
+def mcap_size(f: BinaryIO) -> int:
+    """Returns the size of an open file; raises ``EndOfFile`` when it is too small to be an MCAP file."""
+    size = os.fstat(f.fileno()).st_size
+    if size < MIN_SIZE:
+        raise EndOfFile(f"only {size} bytes")
+    return size
+
+
+@contextmanager
+def open_mcap(path: Path) -> Iterator[McapReader]:
+    """Opens an MCAP file; chunk CRCs are checked on every read, and inside the block what a
+    truncated or corrupt file raises becomes an :class:`EpisodeFileError` naming ``path``."""
+    with open(path, "rb") as f, mcap_errors(path):
+        yield SeekingReader(f, validate_crcs=True, record_size_limit=mcap_size(f))
+
+
 def read_mcap_episode(path: Path) -> Episode:
     """Returns the episode stored in an MCAP file; streams are read when first asked for.
 
     Raises:
-        ValueError: The file is not an MCAP episode written by tactile-data.
+        EpisodeFileError: The file is truncated, corrupt, or not an MCAP episode written by tactile-data.
     """
-    with open(path, "rb") as f:
-        reader = make_reader(f)
+    with open_mcap(path) as reader:
         summary = reader.get_summary()
         fields = next((m.metadata for m in reader.iter_metadata() if m.name == METADATA_NAME), None)
-    if fields is None:
-        raise ValueError(f"{path}: no {METADATA_NAME} metadata record: not a tactile-data episode")
-    topics: dict[str, list[str]] = defaultdict(list)
-    for channel in (summary.channels.values() if summary else []):
-        if (stream := stream_of_topic(channel.topic)) is not None:
-            topics[stream].append(channel.topic)
-    order = sorted(topics, key=lambda s: (not is_frame_stream(s), s))
-    sources = {stream: _loader(path, stream, topics[stream]) for stream in order}
-    return from_fields(fields, sources=sources)
+        if fields is None:
+            raise EpisodeFileError(path, f"no {METADATA_NAME} metadata record: not a tactile-data episode")
+        topics: dict[str, list[str]] = defaultdict(list)
+        for channel in (summary.channels.values() if summary else []):
+            if (stream := stream_of_topic(channel.topic)) is not None:
+                topics[stream].append(channel.topic)
+        order = sorted(topics, key=lambda s: (not is_frame_stream(s), s))
+        sources = {stream: _loader(path, stream, topics[stream]) for stream in order}
+        return from_fields(fields, sources=sources)
 
 
 def _loader(path: Path, stream: str, topics: list[str]) -> Any:
@@ -141,7 +182,7 @@ def _loader(path: Path, stream: str, topics: list[str]) -> Any:
             topic = f"/{stream}/image"
             return frames_from_messages(messages[topic], sequences[topic])
         if stream not in STREAM_TOPICS:
-            raise ValueError(f"{path}: stream {stream!r} has no reader in this version")
+            raise EpisodeFileError(path, f"stream {stream!r} has no reader in this version")
         return stream_from_messages(stream, messages)
 
     return load
@@ -149,12 +190,16 @@ def _loader(path: Path, stream: str, topics: list[str]) -> Any:
 
 def read_messages(path: Path, topics: list[str]) -> tuple[dict[str, list[Any]], dict[str, list[int]]]:
     """Returns the deserialised messages of some topics in log time order, and their sequence
-    numbers, both keyed by topic."""
+    numbers, both keyed by topic.
+
+    Raises:
+        EpisodeFileError: The file is truncated or corrupt.
+    """
     store = typestore()
     messages: dict[str, list[Any]] = defaultdict(list)
     sequences: dict[str, list[int]] = defaultdict(list)
-    with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(topics=topics):
+    with open_mcap(path) as reader:
+        for schema, channel, message in reader.iter_messages(topics=topics):
             messages[channel.topic].append(store.deserialize_cdr(message.data, schema.name))
             sequences[channel.topic].append(message.sequence)
     return messages, sequences
@@ -163,12 +208,16 @@ def read_messages(path: Path, topics: list[str]) -> tuple[dict[str, list[Any]], 
 def rewrite_mcap_episode(path: Path, episode: Episode) -> None:
     """Rewrites an episode file with new episode-level fields (phases, labels), atomically.
 
-    Sample messages are copied as they are; episode info, phases and metadata are written anew.
+    Sample messages are copied as they are (their chunk CRCs checked, so that corruption is not
+    copied under new CRCs); episode info, phases and metadata are written anew.
+
+    Raises:
+        EpisodeFileError: The file is truncated or corrupt; it is left as it is.
     """
     episode_level = (EPISODE_INFO[0], PHASES[0])
-    with open(path, "rb") as f, McapEpisodeWriter(path) as writer:
+    with open_mcap(path) as reader, McapEpisodeWriter(path) as writer:
         start_ns = None
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
             if channel.topic in episode_level:
                 continue
             start_ns = message.log_time if start_ns is None else min(start_ns, message.log_time)

@@ -4,7 +4,8 @@ Layout under ``dataset/``: ``episodes.parquet`` (one row per episode) and one fo
 kind, ``<table>/<episode_id>.parquet``, each file holding that episode's rows with its
 ``episode_id`` column. pandas, pyarrow, DuckDB, Spark and Dask read a folder as one table
 (``pd.read_parquet("dataset/imu")``); per-episode files let conversions run in parallel and
-resume. Column layouts come from ``schemas/tables``.
+resume. Column layouts come from ``schemas/tables``. Every file carries page checksums, verified
+on every read; integers (``*_ns`` times above all) are read back exactly, as nullable integers.
 """
 
 from __future__ import annotations
@@ -22,15 +23,45 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from tactile_data.atomic import atomic_path
+from tactile_data.atomic import Stage, atomic_path
 from tactile_data.episode import PHASES, Episode, Frame, is_frame_stream
+from tactile_data.errors import reading
 from tactile_data.formats.episode_record import episode_fields, from_values
 from tactile_data.schemas import table_schema
 
-__all__ = ["Dataset", "StreamStats", "StreamTableWriter", "episode_row", "open_dataset", "write_episodes_table"]
+__all__ = [
+    "Dataset",
+    "StreamStats",
+    "StreamTableWriter",
+    "episode_row",
+    "open_dataset",
+    "read_episode_rows",
+    "read_parquet",
+    "write_episodes_table",
+]
 
 EPISODES_FILE = "episodes.parquet"
 FRAME_BATCH = 64
+# What pyarrow raises on a truncated or corrupt file: a page checksum mismatch is an OSError.
+PARQUET_ERRORS = (pa.ArrowException, OSError, ValueError)
+EXACT_INTS = {pa.int64(): pd.Int64Dtype(), pa.int32(): pd.Int32Dtype()}  # nullable, never through float64
+WRITE_OPTIONS = {"compression": "zstd", "write_page_checksum": True}
+
+
+def read_parquet(path: Path) -> pa.Table:
+    """Reads a whole Parquet file, its page checksums verified.
+
+    Raises:
+        EpisodeFileError: The file is truncated or corrupt.
+        OSError: The file cannot be opened.
+    """
+    with pa.OSFile(str(path)) as source, reading(path, "a Parquet table", PARQUET_ERRORS):
+        return pq.read_table(source, page_checksum_verification=True)
+
+
+def read_episode_rows(dataset: Path) -> list[dict[str, Any]]:
+    """Returns the rows of a dataset's ``episodes.parquet`` as dicts of exact Python values."""
+    return read_parquet(dataset / EPISODES_FILE).to_pylist()
 
 
 def _list_array(values: pd.Series, kind: pa.ListType) -> pa.ListArray:
@@ -46,14 +77,15 @@ def table_of_stream(stream: str) -> str:
 
 
 class StreamTableWriter:
-    """Writes one episode's rows of one table, in batches, atomically on :meth:`close`."""
+    """Writes one episode's rows of one table, in batches, atomically on :meth:`close` (with
+    ``stage``, on its commit)."""
 
-    def __init__(self, dataset: Path, table: str, episode_id: str) -> None:
+    def __init__(self, dataset: Path, table: str, episode_id: str, *, stage: Stage | None = None) -> None:
         self.schema = table_schema(table)
         self.episode_id = episode_id
         self._stack = ExitStack()
-        tmp = self._stack.enter_context(atomic_path(dataset / table / f"{episode_id}.parquet"))
-        self._writer = self._stack.enter_context(pq.ParquetWriter(tmp, self.schema, compression="zstd"))
+        tmp = self._stack.enter_context(atomic_path(dataset / table / f"{episode_id}.parquet", stage))
+        self._writer = self._stack.enter_context(pq.ParquetWriter(tmp, self.schema, **WRITE_OPTIONS))
         self._pending: list[dict[str, Any]] = []
 
     def __enter__(self) -> StreamTableWriter:
@@ -151,24 +183,45 @@ def episode_row(episode: Episode, *, stats: dict[str, StreamStats], mcap_path: s
 
 
 def write_episodes_table(dataset: Path, rows: Iterable[dict[str, Any]]) -> Path:
-    """Writes ``episodes.parquet`` atomically, sorted by episode id; returns its path."""
-    schema = table_schema("episodes")
-    frame = pd.DataFrame(sorted(rows, key=lambda r: r["episode_id"]), columns=schema.names)
+    """Writes ``episodes.parquet`` atomically, sorted by episode id, unless the file already holds
+    exactly that table (then it is not touched); returns its path.
+
+    Rows are taken as Python values (keys not in the table's layout are ignored), so that
+    integers stay exact.
+    """
+    table = pa.Table.from_pylist(sorted(rows, key=lambda r: r["episode_id"]), schema=table_schema("episodes"))
     path = dataset / EPISODES_FILE
-    with atomic_path(path) as tmp:
-        pq.write_table(pa.Table.from_pandas(frame, schema=schema, preserve_index=False), tmp, compression="zstd")
+    if not _holds(path, table):
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp, **WRITE_OPTIONS)
     return path
 
 
+def _holds(path: Path, table: pa.Table) -> bool:
+    """Tells whether a Parquet file holds exactly ``table`` (``False`` when absent or unreadable)."""
+    try:
+        return read_parquet(path).equals(table, check_metadata=True)
+    except (OSError, ValueError):
+        return False
+
+
 class Dataset:
-    """A converted Parquet dataset: ``.episodes`` (one row per episode) and ``.episode(id)``."""
+    """A converted Parquet dataset: ``.episodes`` (one row per episode, integers as nullable
+    ``Int64``/``Int32``) and ``.episode(id)``.
+
+    Raises:
+        FileNotFoundError: ``root`` holds no ``episodes.parquet``.
+        EpisodeFileError: ``episodes.parquet`` is truncated or corrupt.
+    """
 
     def __init__(self, root: Path) -> None:
         self.root = root
         path = root / EPISODES_FILE
         if not path.exists():
             raise FileNotFoundError(f"{root}: no {EPISODES_FILE}: not a tactile-data dataset")
-        self.episodes: pd.DataFrame = pq.read_table(path).to_pandas()
+        table = read_parquet(path)
+        self.episodes: pd.DataFrame = table.to_pandas(types_mapper=EXACT_INTS.get)
+        self._rows = {row["episode_id"]: row for row in table.to_pylist()}
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -177,11 +230,15 @@ class Dataset:
         return f"Dataset({str(self.root)!r}, {len(self)} episodes)"
 
     def table(self, name: str, episode_id: str) -> pd.DataFrame | None:
-        """Returns one episode's rows of a table without ``episode_id`` (``None`` if absent)."""
+        """Returns one episode's rows of a table without ``episode_id`` (``None`` if absent).
+
+        Raises:
+            EpisodeFileError: The table's file is truncated or corrupt.
+        """
         path = self.root / name / f"{episode_id}.parquet"
         if not path.exists():
             return None
-        return pq.read_table(path).to_pandas().drop(columns="episode_id")
+        return read_parquet(path).to_pandas().drop(columns="episode_id")
 
     def episode(self, episode_id: str) -> Episode:
         """Returns one episode; its streams are read when first asked for.
@@ -189,25 +246,19 @@ class Dataset:
         Raises:
             KeyError: No episode has that id.
         """
-        match = self.episodes[self.episodes["episode_id"] == episode_id]
-        if match.empty:
+        if episode_id not in self._rows:
             raise KeyError(f"{self.root}: no episode {episode_id!r}")
-        row = match.iloc[0]
-        values = {name: _none(row[name]) for name in ("episode_id", "source", "object", "label", "phases_method",
-                                                      "converter_version")}
+        row = self._rows[episode_id]
+        values = {name: row[name] for name in ("episode_id", "source", "object", "label", "phases_method",
+                                               "converter_version")}
         values.update({name: json.loads(row[f"{name}_json"]) for name in ("meta", "inputs", "report")})
         values["phases"] = {p: (row[f"{p}_start_ns"], row[f"{p}_end_ns"]) for p in PHASES
-                            if not pd.isna(row[f"{p}_start_ns"])}
+                            if row[f"{p}_start_ns"] is not None}
         return from_values(values, sources=self._sources(episode_id, row))
 
-    def _sources(self, episode_id: str, row: pd.Series) -> dict[str, Any]:
-        sources: dict[str, Any] = {}
-        for column in row.index:
-            if not column.endswith("_count") or pd.isna(row[column]):
-                continue
-            stream = column.removesuffix("_count")
-            sources[stream] = (lambda s=stream: self._stream(episode_id, s))
-        return sources
+    def _sources(self, episode_id: str, row: dict[str, Any]) -> dict[str, Any]:
+        streams = [c.removesuffix("_count") for c, v in row.items() if c.endswith("_count") and v is not None]
+        return {stream: (lambda s=stream: self._stream(episode_id, s)) for stream in streams}
 
     def _stream(self, episode_id: str, stream: str) -> pd.DataFrame:
         df = self.table(table_of_stream(stream), episode_id)
@@ -223,12 +274,9 @@ class Dataset:
                              "image": images})
 
 
-def _none(value: Any) -> Any:
-    return None if value is None or (isinstance(value, float) and np.isnan(value)) else value
-
-
 def open_dataset(root: str | Path) -> Dataset:
-    """Opens a Parquet dataset (a ``dataset/`` folder, or a convert output holding one)."""
+    """Opens a Parquet dataset (a ``dataset/`` folder, or a convert output holding one); raises
+    as :class:`Dataset` does."""
     root = Path(root)
     if not (root / EPISODES_FILE).exists() and (root / "dataset" / EPISODES_FILE).exists():
         root = root / "dataset"

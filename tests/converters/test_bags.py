@@ -98,7 +98,7 @@ def joints_records(n: int = 5, topic: str = "/joint_states", **kwargs: Any) -> l
 def test_find_bag_finds_each_kind_and_bag_types_lists_topics(tmp_path, kind):
     path = write_bag(bag_path(tmp_path / "t", kind), kind, joints_records())
     assert find_bag(tmp_path / "t") == [path]
-    assert bag_types([path]) == {"/joint_states": JOINT_STATE}
+    assert bag_types([path], "t/bag") == {"/joint_states": JOINT_STATE}
 
 
 def test_find_bag_reads_split_ros1_bags_as_one(tmp_path):
@@ -110,11 +110,47 @@ def test_find_bag_reads_split_ros1_bags_as_one(tmp_path):
     assert len(found["/joint_states"].t_ns) == 6
 
 
-def test_find_bag_ignores_other_files_and_bag_types_none_for_garbage(tmp_path):
+def test_find_bag_ignores_other_files(tmp_path):
     (tmp_path / "notes.txt").write_text("x")
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "folder" / "other.mcap").write_bytes(b"")  # not named after its folder: no bag folder
     assert find_bag(tmp_path) == []
-    (tmp_path / "broken.bag").write_bytes(b"#ROSBAG V2.0\nnot really")
-    assert bag_types(find_bag(tmp_path)) is None
+
+
+def random_bytes(path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(np.random.default_rng(3).bytes(4000))
+
+
+UNREADABLE = {  # how a bag is broken -> (what find_bag finds, the start of the error)
+    "random bytes": (lambda t: random_bytes(t / "trial.bag"), "trial.bag",
+                     "not a readable ROS1 bag: bytes that should be text are not UTF-8)"),
+    "ros1 header only": (lambda t: (t / "trial.bag").write_bytes(b"#ROSBAG V2.0\n"), "trial.bag",
+                         "not a readable ROS1 bag: "),
+    "mcap of random bytes": (lambda t: random_bytes(t / "grasp.mcap"), "grasp.mcap",
+                             "not a readable MCAP bag: File magic is invalid."),
+    "garbage metadata.yaml": (lambda t: (t / "grasp" / "metadata.yaml").write_text("a: [b\n c: d\n"), "grasp",
+                              "not a readable ROS 2 bag: Could not load YAML from trial_003/grasp/metadata.yaml: "),
+    "metadata.yaml of random bytes": (lambda t: random_bytes(t / "grasp" / "metadata.yaml"), "grasp",
+                                      "not a readable ROS 2 bag: bytes that should be text are not UTF-8)"),
+    "no metadata.yaml": (lambda t: (t / "grasp" / "grasp_0.db3").write_bytes(b"SQLite"), "grasp",
+                         "a ROS 2 bag folder without metadata.yaml; `ros2 bag reindex` rebuilds it)"),
+}
+
+
+@pytest.mark.parametrize("broken", UNREADABLE)
+def test_a_bag_that_cannot_be_opened_is_one_line_naming_it(tmp_path, broken):
+    make, name, reason = UNREADABLE[broken]
+    trial = tmp_path / "trial_003"
+    (trial / "grasp").mkdir(parents=True)
+    make(trial)
+    paths = find_bag(trial)
+    assert paths == [trial / name]
+    with pytest.raises(TrialError) as error:
+        bag_types(paths, f"trial_003/{name}")
+    message = str(error.value)
+    assert message.startswith(f"trial_003/{name}: cannot read the bag ({reason}"), message
+    assert "\n" not in message and str(tmp_path) not in message
 
 
 # --- reading topics ----------------------------------------------------------------------------
@@ -152,6 +188,20 @@ def test_out_of_order_stamps_are_sorted_and_reported(tmp_path):
     assert notes[-1] == "x.bag: /joint_states time stamps were not in order; sorted (repair)"
 
 
+@pytest.mark.parametrize("n", [5, 2 * FEW])  # messages decoded one by one, and in bulk
+def test_a_stamp_far_from_both_neighbours_is_dropped_as_a_repair(tmp_path, n):
+    records = joints_records(n)
+    topic, msgtype, t, _ = records[2]
+    records[2] = (topic, msgtype, t, joint_state(t + 10**15, ["a", "b"], [2, -2]))  # stamped 10^6 s late
+    found, notes = read_topics(Trial(tmp_path), [write_bag(tmp_path / "x.bag", "ros1", records)], JOINTS_WANTED)
+    data = found["/joint_states"]
+    kept = [i for i in range(n) if i != 2]
+    assert data.t_ns.tolist() == [T0 + i * 10_000_000 for i in kept]
+    assert [m.position[0] for m in messages(data)] == kept
+    assert notes == [f"/joint_states: {n - 1} messages",
+                     f"x.bag: /joint_states: 1 of {n} time stamps more than 60 s from both neighbours; dropped (repair)"]
+
+
 def test_missing_topic_names_the_topics_there_are(tmp_path):
     trial = Trial(tmp_path / "trial_007")
     path = write_bag(bag_path(trial.path, "ros1", "x"), "ros1", joints_records() + joints_records(topic="/b"))
@@ -174,7 +224,7 @@ def test_bag_without_definitions_is_read_with_schemas(tmp_path):
     taxels = store.types["tactile_msgs/msg/TaxelArray"](header=header, pads=[pad])
     path = write_bag(tmp_path / "bag", "sqlite3", [("/taxels", "tactile_msgs/msg/TaxelArray", T0, taxels)],
                      definitions=False)
-    assert bag_types([path]) == {"/taxels": "tactile_msgs/msg/TaxelArray"}
+    assert bag_types([path], "bag") == {"/taxels": "tactile_msgs/msg/TaxelArray"}
     found, _ = read_topics(Trial(tmp_path), [path], {"/taxels": "tactile_msgs/msg/TaxelArray"})
     assert messages(found["/taxels"])[0].pads[0].values[0] == 1.0
 
@@ -222,6 +272,16 @@ def test_unreadable_bag_is_an_error(tmp_path):
         read_topics(trial, [trial.path / "broken.bag"], JOINTS_WANTED)
 
 
+def test_a_bag_damaged_after_its_index_fails_while_reading(tmp_path):
+    trial = Trial(tmp_path / "trial_001")
+    path = write_bag(bag_path(trial.path, "ros1", "x"), "ros1", joints_records(20))
+    data = path.read_bytes()
+    path.write_bytes(data.replace(b"op=\x02", b"op=\x09", 1))  # the first message record's opcode
+    assert bag_types([path], "trial_001/x.bag")  # its index still opens
+    with pytest.raises(TrialError, match=r"^trial_001/x.bag: cannot read the bag \(not a readable ROS1 bag: [^\n]+\)$"):
+        read_topics(trial, [path], JOINTS_WANTED)
+
+
 def test_topics_for_applies_overrides_and_rejects_unknown_streams(tmp_path):
     defaults = {"taxels": "/t", "joints": "/j"}
     trial = Trial(tmp_path / "trial_003")
@@ -230,6 +290,9 @@ def test_topics_for_applies_overrides_and_rejects_unknown_streams(tmp_path):
     with pytest.raises(TrialError, match=r"^trial_003: --topic names unknown stream 'taxel' \(this source reads "
                                          r"taxels, joints\)$"):
         topics_for(trial, defaults, ConvertOptions(topics={"taxel": "/x"}))
+    with pytest.raises(TrialError, match=r"^trial_003: --topic gives taxels and joints one topic, /j; each stream "
+                                         r"needs its own$"):
+        topics_for(trial, defaults, ConvertOptions(topics={"taxels": "/j"}))
 
 
 def test_joint_frame_of_several_layouts_out_of_order_keeps_time_and_joint_order(tmp_path):

@@ -16,7 +16,7 @@ from tactile_data.assessment import AssessmentParams, grasp_quality
 from tactile_data.converters import detect_source
 from tactile_data.converters import barrett
 from tactile_data.converters.barrett import angle_class, closed_at
-from tactile_data.converters.trial import ConvertOptions
+from tactile_data.converters.trial import ConvertOptions, TrialError
 from tactile_data.convert import convert
 from tactile_data.phases import SETTLE_S, Signals, segment_phases
 from tactile_data.schemas import typestore
@@ -154,10 +154,28 @@ def test_detect_tells_barrett_from_exo_and_robotiq(tmp_path):
     exo = bag_trial(tmp_path, "ros1", samples, "exo")
     (exo / "tactip_0.mp4").write_bytes(b"")
     assert detect_source(exo) == "exo"
-    other = tmp_path / "other"
-    other.mkdir()
-    write_bag(other / "x.bag", "ros1", records(samples)[1::2])
-    assert detect_source(other) is None  # joint states alone: not a Barrett bag
+    assert detect_source(tmp_path) is None  # a session: no bag of its own
+
+
+def detect_error(trial: Path) -> str:
+    with pytest.raises(TrialError) as error:
+        detect_source(trial)
+    return str(error.value)
+
+
+def test_a_bag_of_neither_hand_says_what_it_holds_and_what_is_expected(tmp_path):
+    samples = grasp(20)
+    trial = tmp_path / "trial_004"
+    trial.mkdir()
+    write_bag(trial / "grasp.bag", "ros1", records(samples)[1::2])
+    assert detect_error(trial) == (
+        "trial_004/grasp.bag: no topic of type bhand_controller/msg/TactileArray (barrett) or "
+        "tactile_msgs/msg/TaxelArray (robotiq); has /joint_states (sensor_msgs/msg/JointState)")
+    text = typestore().types["std_msgs/msg/String"](data="hello")
+    write_bag(trial / "grasp_1.bag", "ros1", [(TOPICS["taxels"], "std_msgs/msg/String", T0, text)])
+    (trial / "grasp.bag").rename(trial / "grasp_0.bag")
+    assert detect_error(trial) == ("trial_004/grasp_0.bag, grasp_1.bag: topic /bhand_node/tact_array is "
+                                   "std_msgs/msg/String, barrett expects bhand_controller/msg/TactileArray")
 
 
 # --- labels, q and meta -----------------------------------------------------------------------------
@@ -294,6 +312,20 @@ def test_topic_override(tmp_path):
     assert summary.count("converted") == 1, summary.results[0].error
 
 
+def test_topic_override_of_the_wrong_type_is_one_line(tmp_path):
+    topics = {"taxels": "/hand/tactile", "joints": "/hand/joints"}
+    trial = bag_trial(tmp_path, "ros1", grasp(20), topics=topics)
+    summary = convert(trial, tmp_path / "out", options=ConvertOptions(topics={"taxels": "/hand/joints",
+                                                                             "joints": "/hand/tactile"}))
+    assert only_failure(summary, tmp_path / "out") == (
+        "trial_000/grasp.bag: topic /hand/joints is of type sensor_msgs/msg/JointState, expected "
+        "bhand_controller/msg/TactileArray")
+    summary = convert(trial, tmp_path / "out", options=ConvertOptions(topics={"taxels": "/hand/joints",
+                                                                             "joints": "/hand/joints"}))
+    assert only_failure(summary, tmp_path / "out") == (
+        "trial_000: --topic gives taxels and joints one topic, /hand/joints; each stream needs its own")
+
+
 def test_bag_without_definitions_converts_with_schemas(tmp_path):
     trial = tmp_path / "trial_000"
     trial.mkdir()
@@ -347,6 +379,36 @@ def test_out_of_order_stamps_are_sorted_as_a_repair(tmp_path):
     np.testing.assert_array_equal(np.stack(taxels["values"][::4]), samples.fingers[:, 0])
 
 
+def test_a_message_stamped_a_million_seconds_late_is_dropped_as_a_repair(tmp_path):
+    samples = grasp(60)
+    recs = records(samples)
+    topic, kind, t, msg = recs[20]  # tactile message 10
+    msg.header.stamp.sec += 10**6
+    trial = tmp_path / "trial_000"
+    trial.mkdir()
+    write_bag(trial / "grasp.bag", "ros1", recs)
+    summary = convert(trial, tmp_path / "out")
+    assert ("grasp.bag: /bhand_node/tact_array: 1 of 60 time stamps more than 60 s from both neighbours; dropped "
+            "(repair)") in summary.results[0].report
+    episode = td.open_dataset(tmp_path / "out" / "dataset").episode("trial_000")
+    assert episode.time_range == (T0, samples.t_ns[-1] + 1)  # the last joint state, 1 ns after the last taxels
+    taxels = episode.stream("taxels")
+    np.testing.assert_array_equal(np.stack(taxels["values"][::4]), np.delete(samples.fingers[:, 0], 10, axis=0))
+
+
+def test_csv_row_stamped_far_from_both_neighbours_is_dropped(tmp_path):
+    samples = grasp(30)
+    trial = csv_trial(tmp_path, samples)
+    df = pd.read_csv(trial / "barrett.csv")
+    df.loc[7, "t_ns"] -= 10**15
+    df.to_csv(trial / "barrett.csv", index=False)
+    summary = convert(trial, tmp_path / "out")
+    assert any(line.startswith("barrett.csv: 1 ") and line.endswith(" (repair)") for line in summary.results[0].report)
+    assert "barrett.csv: 29 samples" in summary.results[0].report
+    episode = td.open_dataset(tmp_path / "out" / "dataset").episode("trial_000")
+    assert episode.time_range == (T0, samples.t_ns[-1])
+
+
 def test_csv_missing_column_and_bad_values(tmp_path):
     trial = csv_trial(tmp_path, grasp(30))
     df = pd.read_csv(trial / "barrett.csv")
@@ -362,12 +424,15 @@ def test_csv_missing_column_and_bad_values(tmp_path):
         "trial_000/barrett.csv: 2 values are not numbers (the first on line 6, column strain_2)")
 
 
-def test_unreadable_bag_fails_naming_the_file(tmp_path):
-    trial = tmp_path / "trial_000"
-    trial.mkdir()
-    (trial / "grasp.bag").write_bytes(b"#ROSBAG V2.0\ntruncated")
-    summary = convert(tmp_path, tmp_path / "out")
-    assert only_failure(summary, tmp_path / "out").startswith("trial_000/grasp.bag: cannot read the bag (")
+def test_unreadable_bag_fails_its_trial_alone_naming_the_file(tmp_path):
+    session = tmp_path / "session"
+    bag_trial(session, "ros1", grasp(20), "trial_000")
+    (session / "trial_001").mkdir()
+    (session / "trial_001" / "grasp.bag").write_bytes(np.random.default_rng(0).bytes(3000))
+    summary = convert(session, tmp_path / "out")
+    assert [(r.episode_id, r.status) for r in summary.results] == [("trial_000", "converted"), ("trial_001", "failed")]
+    assert summary.results[1].error == ("trial_001/grasp.bag: cannot read the bag (not a readable ROS1 bag: bytes "
+                                        "that should be text are not UTF-8)")
 
 
 def test_csv_rows_out_of_order_are_sorted(tmp_path):

@@ -136,7 +136,25 @@ def test_detect(tmp_path):
     write_pads(tmp_path / "pads_only")
     assert detect_source(tmp_path / "pads_only") is None
     (tmp_path / "pads_only" / "broken.bag").write_bytes(b"#ROSBAG V2.0\n")
-    assert detect_source(tmp_path / "pads_only") == "robotiq"  # converting it names the problem
+    with pytest.raises(TrialError, match=r"^pads_only/broken.bag: cannot read the bag \(not a readable ROS1 bag: "):
+        robotiq.detect(tmp_path / "pads_only")
+
+
+def test_detect_says_what_a_bag_lacks(tmp_path):
+    trial = bag_trial(tmp_path, name="trial_004")
+    (trial / "pads.json").unlink()
+    with pytest.raises(TrialError) as error:
+        detect_source(trial)
+    assert str(error.value) == ("trial_004/grasp.bag: topic /taxels is tactile_msgs/msg/TaxelArray, a robotiq bag, "
+                                "which needs pads.json beside it")
+    write_pads(trial)
+    (trial / "grasp.bag").unlink()
+    text = typestore().types["std_msgs/msg/String"](data="hello")
+    write_bag(trial / "grasp.bag", "ros1", [("/taxels", "std_msgs/msg/String", T0, text)])
+    with pytest.raises(TrialError) as error:
+        robotiq.detect(trial)
+    assert str(error.value) == ("trial_004/grasp.bag: topic /taxels is std_msgs/msg/String, robotiq expects "
+                                "tactile_msgs/msg/TaxelArray")
 
 
 # --- pads.json ------------------------------------------------------------------------------------

@@ -177,6 +177,22 @@ def test_times_csv_is_interpolated_between_and_beyond_its_rows() -> None:
     assert (out["t_ns"] == samples["t_ns"]).all()
 
 
+def test_outlying_times_csv_rows_and_chip_times_are_dropped() -> None:
+    samples = synthetic_samples(30)
+    data, offsets = encode_imu_bin(samples)
+    times = samples.t_ns.to_numpy().copy()
+    times[12] += 10**15  # some 11 days late
+    out, report = parse_imu_bin(data, offset_times=(offsets, times))
+    assert (out["t_ns"] == samples["t_ns"]).all() and report.outlier_stamps == 1
+    assert "1 time stamps far from both neighbours dropped, timed by times.csv" in report.summary()
+    glitched = bytearray(data)
+    start = 20 * 66  # cycle 20's 0x50 packet: its hour two hours on
+    glitched[start + 5] += 2
+    glitched[start + 10] = sum(glitched[start:start + 10]) & 0xFF
+    out, report = parse_imu_bin(bytes(glitched))
+    assert (out["t_ns"] == samples["t_ns"]).all() and (report.timing, report.outlier_stamps) == ("chip time", 1)
+
+
 def test_missing_values_send_no_packet_and_come_back_nan() -> None:
     samples = synthetic_samples(4)
     samples.loc[1, GYRO[0]] = np.nan  # one missing gyro value: no 0x52 in cycle 1
@@ -586,7 +602,7 @@ def test_any_text_body_parses_or_raises_imu_error(body: str) -> None:
             out, report = parse_imu_text(path, start_time_ns=T0, rate_hz=RATE_HZ)
         except ImuError:
             return
-    assert report.rows == report.samples + report.duplicate_rows + report.bad_rows
+    assert report.rows == report.samples + report.duplicate_rows + report.bad_rows + report.outlier_stamps
     assert list(out.columns) == list(COLUMNS) and out["t_ns"].is_monotonic_increasing
 
 
@@ -612,3 +628,14 @@ def test_text_with_host_clock_column_keeps_its_times(tmp_path, column, scale):
     assert report.timing == column
     tolerance = 0 if scale == 1 else 1000  # float seconds hold ~0.25 us at this epoch
     assert np.all(np.abs(df["t_ns"].to_numpy() - t) <= tolerance)
+
+
+def test_text_rows_with_outlying_stamps_are_dropped(tmp_path):
+    t = 1_700_000_000_000_000_000 + np.arange(6) * 10_000_000
+    t[2] -= 10**15
+    path = tmp_path / "imu.csv"
+    path.write_text("t_ns,AccX(g),AccY(g),AccZ(g)\n" + "".join(f"{ti},0,0,{k}\n" for k, ti in enumerate(t)))
+    df, report = parse_imu_text(path)
+    assert list(df["t_ns"]) == list(np.delete(t, 2))
+    assert list(df["linear_acceleration_z"] / G) == [0, 1, 3, 4, 5]
+    assert (report.samples, report.outlier_stamps, report.duplicate_rows) == (5, 1, 0)

@@ -155,6 +155,21 @@ def test_one_layout_is_one_group_of_arrays(encoding):
     assert group.message.header.stamp.sec.shape == (50,) and group.message.words == ["a"]
 
 
+def test_take_keeps_the_messages_of_a_mask_field_for_field():
+    rng = np.random.default_rng(4)
+    shape = {"frame_id": "hand", "text": "t", "words": ["a", "b"], "pair": ["x", "y"], "f32s": 2, "f64s": 1,
+             "octets": 3, "i16s": 0, "pads": [("p", 4), ("q", 1)]}
+    raws = [serialise(kitchen(shape, rng), "cdr-le") for _ in range(2 * FEW)]
+    (group,), _ = decode(raws, "cdr-le")
+    keep = np.ones(len(raws), bool)
+    keep[[0, 5, len(raws) - 1]] = False
+    taken = group.take(keep)
+    assert taken.index.tolist() == np.flatnonzero(keep).tolist()
+    assert taken.message.pads[1].values.shape == (len(raws) - 3, 1)
+    for k, i in enumerate(taken.index):
+        assert same(taken.message_at(k), deserialiser("cdr-le")(raws[i]))
+
+
 def test_a_message_rosbags_cannot_read_is_counted_and_the_rest_decode():
     rng = np.random.default_rng(2)
     shape = {"frame_id": "hand", "text": "", "words": [], "pair": ["", ""], "f32s": 1, "f64s": 1, "octets": 1,

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from tactile_data.converters.trial import Trial
 from tactile_data.synth.exo import synth_exo_session
 
 W, H, FPS = 320, 180, 30.0
@@ -83,6 +84,7 @@ def test_layout(session: tuple[Path, dict, int]) -> None:
         trial = out / row["trial"]
         truth = gt["trials"][row["trial"]]
         meta = json.loads((trial / "trial.json").read_text())
+        assert Trial.open(trial).meta == meta  # every field of the type CONTRACT §3 gives
         assert meta["label"] == row["label"] == truth["label"] in {"stable", "unstable"}
         assert meta["object"] == row["object"] == truth["object"]
         assert {"operator", "start_time_ns", "imu_rate_hz", "notes"} <= meta.keys()

@@ -1,0 +1,209 @@
+"""Exoskeleton trials with inputs of the wrong kind or glitchy time stamps (converters/exo.py)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from mcap.reader import make_reader
+
+from tactile_data.converters import exo
+from tactile_data.converters.trial import Trial, TrialError
+from tactile_data.episode import Episode
+from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord, mcap_path_of
+from tactile_data.synth.exo import synth_exo_session
+
+FRAMES = 90  # 3 s at 30 fps
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    raw = tmp_path_factory.mktemp("exo")
+    synth_exo_session(raw, episodes=1, seed=2, width=32, height=18, duration_s=3.0)
+    return raw / "trial_000"
+
+
+@pytest.fixture
+def trial(session: Path, tmp_path: Path) -> Path:
+    """A private copy of the trial that a test may damage."""
+    return Path(shutil.copytree(session, tmp_path / "trial_000"))
+
+
+@contextmanager
+def deadline(seconds: int = 10) -> Iterator[None]:
+    """Fails instead of hanging should a FIFO be opened after all."""
+    def expire(*_: object) -> None:
+        raise TimeoutError("the converter opened a FIFO")
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def convert(folder: Path) -> tuple[Episode, Path]:
+    """Converts a trial to MCAP; returns the episode and the file."""
+    trial = Trial.open(folder)
+    out = folder.parent / "out"
+    with EpisodeWriter(out, trial.episode_id, ("mcap",)) as writer:
+        episode = exo.convert_trial(trial, writer, size=16)
+        writer.finish(episode)
+    return episode, mcap_path_of(out, trial.episode_id)
+
+
+def error_of(folder: Path) -> str:
+    with pytest.raises(TrialError) as error:
+        convert(folder)
+    return str(error.value)
+
+
+def frames_written(mcap: Path, stream: str = "tactip_0") -> tuple[list[int], list[int]]:
+    """Frame numbers and times of a camera's messages, in the order they are in the file."""
+    with mcap.open("rb") as f:
+        records = [(m.sequence, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+                   if c.topic == f"/{stream}/image"]
+    return [s for s, _ in records], [t for _, t in records]
+
+
+def edit_log(trial: Path, change) -> np.ndarray:
+    """Applies ``change`` to tactip_0's frame times; returns them as they were."""
+    path = trial / "tactip_0.frames.csv"
+    log = pd.read_csv(path)
+    before = log["t_ns"].to_numpy().copy()
+    t = before.copy()
+    change(t)
+    log["t_ns"] = t
+    log.to_csv(path, index=False)
+    return before
+
+
+def test_swapped_frame_times_are_passed_on_in_time_order_and_reported(trial):
+    def swap(t):
+        t[10], t[11] = t[11], t[10]
+    before = edit_log(trial, swap)
+    episode, mcap = convert(trial)
+    frames, times = frames_written(mcap)
+    assert frames == [*range(10), 11, 10, *range(12, FRAMES)]
+    assert times == sorted(before)
+    assert ("tactip_0.frames.csv: 1 frames' times go backwards (the first: frame 11); frames passed on in time "
+            "order (repair)") in episode.report
+
+
+def test_frames_too_far_out_of_time_order_fail_naming_the_first(trial):
+    def early(t):
+        t[85] = t[5] - 1  # frames 5 to 84 would wait for frame 85
+    edit_log(trial, early)
+    assert error_of(trial) == ("trial_000/tactip_0.frames.csv: the time of frame 85 goes backwards, and frames are "
+                               f"too far out of time order to sort (80 held back, at most {exo.MAX_REORDER_FRAMES})")
+
+
+def test_shared_and_outlying_frame_times(trial):
+    def glitch(t):
+        t[20] = t[19]
+        t[40] += 10**15  # some 11 days late
+    before = edit_log(trial, glitch)
+    episode, mcap = convert(trial)
+    frames, times = frames_written(mcap)
+    assert frames == [f for f in range(FRAMES) if f != 40]
+    assert times == sorted(np.delete(np.where(np.arange(FRAMES) == 20, before[19], before), 40))
+    assert ("tactip_0.frames.csv: 1 time stamps more than 60 s from both neighbours (the first on line 42); "
+            "dropped (repair)") in episode.report
+    assert ("tactip_0.frames.csv: 1 frames share the time of another (the first: frame 20); kept in frame order "
+            "(repair)") in episode.report
+
+
+def test_held_back_counts_the_frames_waiting():
+    assert exo.held_back(np.arange(5)) == 0
+    assert exo.held_back(np.array([0, 2, 1, 3])) == 1
+    assert exo.held_back(np.array([3, 0, 1, 2])) == 3  # frames 0 to 2 wait for frame 3
+    assert exo.held_back(np.array([1, 2, 3, 0])) == 1  # frame 0 waits alone
+    assert exo.held_back(np.array([0, 2, 4, 5])) == 0  # frames 1 and 3 dropped
+    assert exo.held_back(np.zeros(0, int)) == 0
+
+
+def test_in_time_order_holds_frames_back_only_as_needed():
+    def records(numbers):
+        return (FrameRecord("tactip_0", i, 0, b"", np.zeros((1, 1), np.uint8)) for i in numbers)
+    assert [r.index for r in exo.in_time_order(records([0, 1, 3, 4]), np.array([0, 2, 1, 4, 3]))] == [0, 1, 4, 3]
+    assert [r.index for r in exo.in_time_order(records(range(4)), np.array([3, 0, 1, 2]))] == [3, 0, 1, 2]
+    arriving = records(range(4))
+    passed = exo.in_time_order(arriving, np.array([1, 0, 2, 3]))
+    assert next(passed).index == 1 and len(list(arriving)) == 2  # as soon as frame 1 has arrived
+
+
+def test_two_videos_for_one_camera_are_an_error_naming_both(trial):
+    shutil.copy(trial / "tactip_1.avi", trial / "tactip_1.mkv")
+    assert error_of(trial) == "trial_000/tactip_1.avi and trial_000/tactip_1.mkv: two files for tactip_1 (keep one)"
+
+
+def test_a_second_imu_format_is_reported_as_not_read(trial):
+    (trial / "imu.txt").write_text("not even a header\n")
+    episode, _ = convert(trial)
+    assert "imu.txt: not read, imu.bin is the IMU recording (repair)" in episode.report
+    assert any(line.startswith("imu.bin: ") for line in episode.report)
+    (trial / "imu.csv").write_text("x\n")
+    assert error_of(trial) == "trial_000/imu.txt and trial_000/imu.csv: two files for the IMU text export (keep one)"
+
+
+@pytest.mark.parametrize("name", ["tactip_0.avi", "tactip_1.avi", "tactip_0.frames.csv", "imu.bin",
+                                  "imu.bin.times.csv", "displacement.csv"])
+def test_a_folder_where_a_file_is_expected(trial, name):
+    (trial / name).unlink()
+    (trial / name).mkdir()
+    assert error_of(trial) == f"trial_000/{name}: is a folder, a file was expected"
+
+
+@pytest.mark.parametrize("name", ["tactip_0.avi", "imu.bin", "displacement.csv"])
+def test_a_fifo_is_refused_without_being_opened(trial, name):
+    (trial / name).unlink()
+    os.mkfifo(trial / name)
+    with deadline():
+        assert error_of(trial) == f"trial_000/{name}: not a regular file (a FIFO); only regular files are read"
+
+
+@pytest.mark.parametrize("data", [b"", b"RIFF\0\0\0\0AVI garbage" + bytes(range(256)) * 20])
+def test_an_empty_or_garbage_video(trial, data):
+    (trial / "tactip_0.avi").write_bytes(data)
+    assert error_of(trial) == "trial_000/tactip_0.avi: cannot open the video (not a video, or a codec FFmpeg lacks)"
+
+
+def test_displacement_with_inf_and_an_outlying_stamp(trial):
+    path = trial / "displacement.csv"
+    table = pd.read_csv(path)
+    table["mm"] = table["mm"].astype(object)
+    table.loc[50, "mm"] = "inf"
+    table.loc[120, "t_ns"] += 10**15
+    table.loc[130, "mm"] = ""
+    table.to_csv(path, index=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy warning on inf
+        episode, _ = convert(trial)
+    kept = len(table) - 3
+    assert f"displacement.csv: {kept} samples" in episode.report
+    assert ("displacement.csv: 1 time stamps more than 60 s from both neighbours (the first on line 122); "
+            "dropped (repair)") in episode.report
+    assert ("displacement.csv: 2 mm values are missing or not finite (the first on line 52); dropped (loss)"
+            in episode.report)
+    path.write_text("t_ns,mm\n1,inf\n2,-inf\n")
+    episode, _ = convert(trial)
+    assert "displacement.csv: holds no samples; treated as absent (loss)" in episode.report
+
+
+def test_trial_json_types_decide_interrupted(trial):
+    log = trial / "tactip_0.frames.csv"
+    frames = pd.read_csv(log)
+    pd.concat([frames, pd.DataFrame({"frame": [FRAMES], "t_ns": [frames["t_ns"].iloc[-1] + 33_333_333]})]).to_csv(
+        log, index=False)
+    meta = (trial / "trial.json").read_text().rstrip().removesuffix("}")
+    (trial / "trial.json").write_text(meta + ', "interrupted": "no"}')
+    assert error_of(trial) == 'trial_000/trial.json: "interrupted" must be true or false, not "no"'

@@ -1,0 +1,293 @@
+"""Convert under faults: locks, clean-up, full disks, corrupt state, signals, inputs of the wrong kind."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import tactile_data as td
+from tactile_data.convert import convert
+from tactile_data.locate import locate
+from tactile_data.lock import OutputInUse, output_lock
+from tactile_data.manifest import manifest_path, read_manifest
+from tactile_data.synth.exo import synth_exo_session
+from tactile_data.validate import validate
+
+SMALL = {"width": 160, "height": 90, "duration_s": 2.0}
+CLI = [sys.executable, "-m", "tactile_data.cli"]
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory) -> Path:
+    raw = tmp_path_factory.mktemp("raw")
+    synth_exo_session(raw, episodes=3, seed=7, **SMALL)
+    return raw
+
+
+@pytest.fixture
+def raw(session, tmp_path) -> Path:
+    return Path(shutil.copytree(session, tmp_path / "raw"))
+
+
+@pytest.fixture
+def out(raw, tmp_path) -> Path:
+    out = tmp_path / "out"
+    assert not convert(raw, out).failed
+    return out
+
+
+def files_of(out: Path) -> dict[Path, bytes]:
+    return {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != "lock"}
+
+
+def run_cli(*args: str, **kwargs) -> subprocess.CompletedProcess:  # noqa: ANN003
+    env = {**os.environ, "PYTHONWARNINGS": "default"}
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120, env=env, **kwargs)
+
+
+# --- 4, 5: one run at a time; clean-up of our own temporaries only -----------------------------
+
+def test_a_second_run_into_a_locked_output_exits_2_naming_the_holder(raw, out):
+    with output_lock(out):
+        result = run_cli("convert", str(raw), str(out), "--quiet")
+        annotated = run_cli("annotate", str(out), "--quiet")
+    assert result.returncode == annotated.returncode == 2
+    assert result.stderr.strip() == f"error: {out} is in use by tactile-data pid {os.getpid()}"
+    assert f"in use by tactile-data pid {os.getpid()}" in annotated.stderr
+    with pytest.raises(OutputInUse), output_lock(out), output_lock(out):
+        pass
+    assert convert(raw, out).count("skipped") == 3  # the lock went with its holder
+
+
+def test_clean_up_removes_only_our_temporaries_in_our_folders(raw, out):
+    theirs = [out / "notes" / ".draft.docx.tmp-9", out / "raw_copy" / "episodes" / ".~td.1.2.tmp",
+              out / "episodes" / ".x.mcap.tmp-3", out / "episodes" / "trial.tmp-3.mcap"]
+    for path in theirs:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("a user's file")
+    ours = [out / "episodes" / ".~td.123.4.tmp", out / "dataset" / "imu" / ".~td.9.0.tmp"]
+    for path in ours:
+        path.write_text("left by a killed run")
+    convert(raw, out)
+    assert all(p.exists() for p in theirs) and not any(p.exists() for p in ours)
+
+
+def test_temporaries_are_short_so_long_names_convert(raw, tmp_path):
+    long_name = "t" * 240
+    (raw / "trial_000").rename(raw / long_name)
+    too_long = "u" * 250
+    (raw / "trial_001").rename(raw / too_long)
+    summary = convert(raw, tmp_path / "out")
+    assert {r.episode_id: r.status for r in summary.results} == {long_name: "converted", too_long: "failed",
+                                                                  "trial_002": "converted"}
+    [failed] = summary.failed
+    assert "the name is 250 bytes; output files need it at most 247" in failed.error
+    assert validate(locate(tmp_path / "out")) == []
+
+
+# --- 6: never destroy the old before the new is complete --------------------------------------
+
+def test_a_full_disk_keeps_the_previous_episode(raw, out, monkeypatch):
+    before = files_of(out)
+
+    def full(fd: int) -> None:  # delayed allocation: the disk fills when the data is flushed
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    summary = convert(raw, out, overwrite=True)
+    assert summary.count("failed") == 3
+    error = summary.failed[0].error
+    assert "\n" not in error and "out of disk space writing" in error and "trial_000" in error and "free" in error
+    monkeypatch.undo()
+    assert files_of(out) == before  # nothing removed, nothing half-written
+    assert validate(locate(out)) == []
+
+
+def test_a_real_full_disk_fails_cleanly_and_keeps_what_was_there(session, tmp_path):
+    mount = tmp_path / "small"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mount)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here")
+    try:
+        out = mount / "out"
+        first = convert(session / "trial_000", out)
+        assert not first.failed
+        before = files_of(out)
+        (mount / "filler").write_bytes(b"\0" * (shutil.disk_usage(mount).free - 20_000))
+        result = run_cli("convert", str(session / "trial_000"), str(out), "--overwrite", "--quiet")
+        assert result.returncode == 1
+        [line] = [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]
+        assert "out of disk space writing" in line and "Traceback" not in result.stderr
+        assert files_of(out) == before
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+@pytest.mark.parametrize("damage", [b"", b"{not json", b'{"episode_id": "trial_001"}'])
+def test_an_unreadable_manifest_means_convert_again_never_delete(raw, out, damage):
+    manifest_path(out, "trial_001").write_bytes(damage)
+    summary = convert(raw, out)
+    assert {r.episode_id: r.status for r in summary.results}["trial_001"] == "converted"
+    assert read_manifest(out, "trial_001") is not None
+    assert validate(locate(out)) == []
+
+
+# --- 1, 7: outputs checked on resume; nothing written that validate rejects ----------------------
+
+def test_missing_or_resized_outputs_are_converted_again(raw, out):
+    (out / "dataset" / "imu" / "trial_000.parquet").unlink()
+    with (out / "episodes" / "trial_001.mcap").open("ab") as f:
+        f.write(b"junk")
+    summary = convert(raw, out)
+    assert [r.episode_id for r in summary.results if r.status == "converted"] == ["trial_000", "trial_001"]
+    assert validate(locate(out)) == []
+
+
+def test_verify_rehashes_and_converts_a_changed_file_again(raw, out):
+    path = out / "dataset" / "displacement" / "trial_002.parquet"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01  # same size: only a hash sees it
+    path.write_bytes(bytes(data))
+    assert convert(raw, out).count("skipped") == 3
+    summary = convert(raw, out, verify=True)
+    assert [r.episode_id for r in summary.results if r.status == "converted"] == ["trial_002"]
+    assert validate(locate(out)) == []
+
+
+def test_formats_not_written_this_time_leave_no_stale_tables(raw, out):
+    log = raw / "trial_000" / "displacement.csv"
+    log.write_text("\n".join(log.read_text().splitlines()[:-10]) + "\n")  # the inputs change
+    convert(raw, out, formats=("mcap",))
+    assert not list((out / "dataset").rglob("trial_000.parquet"))
+    assert "trial_000" not in set(td.open_dataset(out).episodes["episode_id"])
+    assert read_manifest(out, "trial_000")["formats"] == ["mcap"]
+    assert validate(locate(out)) == []
+
+
+def test_resume_touches_nothing(raw, out):
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.name != "lock"}
+    time.sleep(0.01)
+    assert convert(raw, out).count("skipped") == 3
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
+
+# --- 2, 10, 14, 16: discovery ------------------------------------------------------------------
+
+def test_a_detection_crash_fails_that_trial_only(raw, tmp_path, monkeypatch):
+    from tactile_data.converters import exo
+
+    original = exo.detect
+
+    def crash(folder: Path) -> bool:
+        if folder.name == "trial_001":
+            raise UnicodeDecodeError("utf-8", b"\xff", 0, 1, "invalid start byte")
+        return original(folder)
+
+    monkeypatch.setattr(exo, "detect", crash)
+    summary = convert(raw, tmp_path / "out")
+    assert [(r.episode_id, r.status) for r in summary.results] == [
+        ("trial_000", "converted"), ("trial_001", "failed"), ("trial_002", "converted")]
+    assert summary.failed[0].error.startswith("trial_001: UnicodeDecodeError: ")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_only_regular_files_are_read(raw, tmp_path, kind):
+    target = raw / "trial_001" / "imu.bin"
+    target.unlink(missing_ok=True)
+    os.mkfifo(target) if kind == "fifo" else target.symlink_to("/dev/zero")
+    summary = convert(raw, tmp_path / "out")  # would hang or run out of memory
+    [failed] = summary.failed
+    assert failed.episode_id == "trial_001" and failed.error.startswith("trial_001/imu.bin: ")
+    assert ("(a FIFO)" if kind == "fifo" else "(a character device)") in failed.error
+    assert summary.count("converted") == 2
+
+
+def test_implausibly_large_inputs_are_refused(raw, tmp_path):
+    with (raw / "trial_002" / "displacement.csv").open("r+b") as f:
+        f.truncate(3 << 30)  # sparse: costs no disk
+    [failed] = convert(raw, tmp_path / "out").failed
+    assert failed.error.startswith("trial_002/displacement.csv: 3,221,225,472 bytes, larger than any plausible "
+                                   "recording (limit 2,147,483,648)")
+
+
+def test_hidden_folders_are_reported_and_an_output_inside_the_session_is_passed_over(raw):
+    shutil.copytree(raw / "trial_000", raw / ".trial_backup")
+    out = raw / "out"
+    summary = convert(raw, out)
+    assert [r.episode_id for r in summary.results] == ["trial_000", "trial_001", "trial_002"]
+    assert any(".trial_backup" in note and "not trials" in note for note in summary.notes)
+    again = convert(raw, out)
+    assert again.count("skipped") == 3 and not again.failed
+
+
+def test_episodes_compare_by_content(out):
+    a = td.read_episode(out / "episodes" / "trial_000.mcap")
+    b = td.read_episode(out / "episodes" / "trial_000.mcap")
+    c = td.read_episode(out / "episodes" / "trial_001.mcap")
+    assert a == b and a != c and a != "trial_000"
+
+
+# --- 9: signals --------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def long_session(tmp_path_factory) -> Path:
+    raw = tmp_path_factory.mktemp("long")
+    synth_exo_session(raw, episodes=6, seed=3, width=640, height=360, duration_s=4.0)
+    return raw
+
+
+def _group_alive(pgid: int) -> list[int]:
+    alive = []
+    for stat_file in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat_file.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(stat_file.parent.name))
+    return alive
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGKILL, -9)])
+def test_signals_stop_promptly_and_workers_die_with_their_parent(long_session, tmp_path, signum, code):
+    out = tmp_path / "out"
+    process = subprocess.Popen([*CLI, "convert", str(long_session), str(out), "--jobs", "2", "--quiet"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               env={**os.environ, "PYTHONWARNINGS": "default"})
+    deadline = time.monotonic() + 60
+    while not list((out / ".tactile-data").glob("*.json")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    sent = time.monotonic()
+    process.send_signal(signum)
+    _, stderr = process.communicate(timeout=30)
+    assert process.returncode == code
+    assert time.monotonic() - sent < 5
+    time.sleep(0.3)
+    assert _group_alive(process.pid) == []  # no worker, no forkserver left writing into OUT
+    assert "Traceback" not in stderr
+    converted = len(list((out / ".tactile-data").glob("*.json")))
+    assert 1 <= converted < 6  # stopped, not run to the end
+    if signum != signal.SIGKILL:
+        assert "leaked" not in stderr
+        assert stderr.strip().splitlines() == ["error: terminated" if signum == signal.SIGTERM else "error: interrupted"]
+        assert not [p for p in out.rglob(".~td.*")]
+        assert validate(locate(out)) == []
+    again = convert(long_session, out)
+    assert again.count("skipped") == converted and not again.failed
+    assert validate(locate(out)) == []
+
+
+def test_the_manifest_lists_every_output_with_its_size(out):
+    manifest = json.loads(manifest_path(out, "trial_000").read_text())
+    assert set(manifest["outputs"]) == {"episodes/trial_000.mcap", *(f"dataset/{t}/trial_000.parquet"
+                                                                     for t in ("displacement", "frames", "imu"))}
+    assert all(record["size"] == (out / rel).stat().st_size for rel, record in manifest["outputs"].items())
