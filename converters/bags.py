@@ -26,7 +26,7 @@ from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
 from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
 from tactile_data.episode import REPAIR
-from tactile_data.formats.bulk_decode import Columns, Decoded, decode_columns
+from tactile_data.formats.bulk_decode import Columns, Decoded, Encoding, decode_columns
 from tactile_data.schemas import typestore
 from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 
@@ -202,7 +202,8 @@ def read_topics(trial: Trial, paths: Sequence[Path],
             raws.append(raw)
             received.append(t_ns)
         store, is2 = reader.typestore, reader.is2  # its deserialisers raise SerdeError, which decode_columns counts
-    encoding, deserialize = ("cdr", store.deserialize_cdr) if is2 else ("ros1", store.deserialize_ros1)
+    encoding: Encoding = "cdr" if is2 else "ros1"
+    deserialize = store.deserialize_cdr if is2 else store.deserialize_ros1
     decoded: dict[str, Decoded] = {}
     for topic, msgtype in wanted.items():
         decoded[topic] = decode_columns(sinks[topic][0], msgtype, store, encoding,
@@ -212,13 +213,13 @@ def read_topics(trial: Trial, paths: Sequence[Path],
     notes = []
     for topic, msgtype in wanted.items():
         groups, unreadable = decoded[topic]
-        received = np.asarray(sinks[topic][1], np.int64)
+        received_ns = np.asarray(sinks[topic][1], np.int64)
         if unreadable:
-            notes.append(f"{paths[0].name}: {topic}: {unreadable} of {len(received)} messages cannot be "
+            notes.append(f"{paths[0].name}: {topic}: {unreadable} of {len(received_ns)} messages cannot be "
                          f"deserialised; left out {REPAIR}")
         if not groups:
             raise TrialError(f"{rel}: topic {topic} holds no {'readable ' if unreadable else ''}messages")
-        found[topic], time_notes = _in_time_order(paths[0].name, topic, msgtype, groups, received)
+        found[topic], time_notes = _in_time_order(paths[0].name, topic, msgtype, groups, received_ns)
         notes += [f"{topic}: {len(found[topic].t_ns)} messages", *time_notes]
     return found, notes
 

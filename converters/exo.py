@@ -356,6 +356,7 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
         report=report,
     )
     times = [t for st in writer.stats.values() for t in (st.first_ns, st.last_ns) if t is not None]
-    aperture = None if displacement is None else (displacement["t_ns"].to_numpy(), displacement["gripper_opening"].to_numpy())
+    aperture = None if displacement is None else (displacement["t_ns"].to_numpy(),
+                                                  displacement["gripper_opening"].to_numpy())
     set_phases(episode, trial, Signals(min(times), max(times), aperture, imu, change.signal()))
     return episode

@@ -115,7 +115,9 @@ def _unfit(rel: str, types: Mapping[str, str], pads: bool) -> str:
 def ignored_bag_note(trial: Trial, csv_name: str) -> list[str]:
     """A report line when a trial holds both its CSV (which is read) and a bag (which is not)."""
     bag = find_bag(trial.path) if (trial.path / csv_name).is_file() else []
-    return [f"{', '.join(p.name for p in bag)}: not read, {csv_name} is (both are in the trial) {REPAIR}"] if bag else []
+    if not bag:
+        return []
+    return [f"{', '.join(p.name for p in bag)}: not read, {csv_name} is (both are in the trial) {REPAIR}"]
 
 
 def listing(names: Sequence[str]) -> str:

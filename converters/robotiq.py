@@ -19,13 +19,20 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import (JOINT_STATE, TopicMessages, bag_name, find_bag, joint_frame, read_topics,
-    topics_for)
+from tactile_data.converters.bags import (
+    JOINT_STATE,
+    TopicMessages,
+    bag_name,
+    find_bag,
+    joint_frame,
+    read_topics,
+    topics_for,
+)
 from tactile_data.converters.hands import (
     HANDS,
     PADS_NAME,
@@ -78,7 +85,7 @@ class Pad:
                 "fingertip": self.fingertip}
 
 
-def _positive_int(value: Any) -> bool:
+def _positive_int(value: Any) -> TypeGuard[int]:
     return isinstance(value, int) and not isinstance(value, bool) and value > 0
 
 

@@ -262,7 +262,8 @@ class Trial:
         (trial.json's is kept)."""
         return [f"trial.json {key} {self.meta[key]!r}, labels.csv row {self.session_entry[key]!r}: trial.json's kept "
                 f"{REPAIR}" for key in ("object", "label")
-                if self.meta.get(key) and self.session_entry.get(key) and str(self.meta[key]) != self.session_entry[key]]
+                if self.meta.get(key) and self.session_entry.get(key)
+                and str(self.meta[key]) != self.session_entry[key]]
 
 
 def read_labels_csv(session: Path) -> dict[str, dict[str, str]]:

@@ -99,7 +99,7 @@ def iter_frames(info: VideoInfo, *, size: int = DEFAULT_SIZE) -> Iterator[tuple[
                 ok, image = cap.read()
                 if not ok:
                     return
-                ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-                yield (jpeg.tobytes(), preprocess(crop_square(image), size, cropped=True)) if ok else None
+                ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+                yield (encoded.tobytes(), preprocess(crop_square(image), size, cropped=True)) if ok else None
     finally:
         cap.release()

@@ -7,7 +7,6 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 from tactile_data.converters import SOURCES
 from tactile_data.converters.trial import parse_phases
 from tactile_data.episode import PHASES, Episode
@@ -78,7 +77,7 @@ class AnnotateResult:
     done: list[str] = field(default_factory=list)
     kept_manual: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
-    unreadable: list[str] = field(default_factory=list)  # episodes left as they were (unreadable, bad phases)
+    unreadable: list[str] = field(default_factory=list)  # left as they were: unreadable, or bad manual phases
 
 
 def _convert_output_of(located: Located) -> Path | None:

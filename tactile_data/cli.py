@@ -84,12 +84,11 @@ def cmd_synth(args: argparse.Namespace) -> int:
 # --- convert ---------------------------------------------------------------------------------
 
 def cmd_convert(args: argparse.Namespace) -> int:
+    from tactile_data.assessment import AssessmentParams
     from tactile_data.convert import InputError, convert
-    from tactile_data.lock import OutputInUse
     from tactile_data.converters.trial import ConvertOptions
     from tactile_data.formats.episode_writer import FORMATS
-
-    from tactile_data.assessment import AssessmentParams
+    from tactile_data.lock import OutputInUse
 
     formats = FORMATS if args.format == "both" else (args.format,)
     options = ConvertOptions(
@@ -183,7 +182,7 @@ def cmd_annotate(args: argparse.Namespace) -> int:
         raise CliError(str(error)) from None
     how = f"manual phases from {args.from_file}" if manual is not None else "automatic phases"
     kept = f"; kept the manual phases of {len(result.kept_manual)}" if result.kept_manual else ""
-    left = f"; {len(result.unreadable)} could not be read and are unchanged" if result.unreadable else ""
+    left = f"; left {len(result.unreadable)} unchanged (errors below)" if result.unreadable else ""
     print(f"annotated {len(result.done)} episode(s) with {how}{kept}{left}")
     for problem in result.problems:
         _error(problem)
@@ -241,7 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"tactile-data {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def command(name: str, handler: Callable[[argparse.Namespace], int], help_text: str, description: str) -> argparse.ArgumentParser:
+    def command(name: str, handler: Callable[[argparse.Namespace], int], help_text: str,
+                description: str) -> argparse.ArgumentParser:
         p = sub.add_parser(name, parents=[common], help=help_text, description=description)
         p.set_defaults(handler=handler)
         return p
@@ -250,14 +250,16 @@ def build_parser() -> argparse.ArgumentParser:
                 "Write a physically plausible synthetic raw session in the raw layout, with its ground truth "
                 "(labels, phase boundaries, parameters) in OUT/ground_truth.json.")
     p.add_argument("out", type=Path, metavar="OUT")
-    p.add_argument("--source", choices=sorted(SYNTHESISERS), default="exo", help="which system to synthesise (default: exo)")
+    p.add_argument("--source", choices=sorted(SYNTHESISERS), default="exo",
+                   help="which system to synthesise (default: exo)")
     p.add_argument("--episodes", type=_positive, default=8, help="trials to write (default: 8)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--width", type=_positive, help="exo: video width in pixels (default: 1280, as the paper)")
     p.add_argument("--height", type=_positive, help="exo: video height (default: width x 9/16)")
     p.add_argument("--duration", type=float, help="seconds per trial (default: the source's, exo 7 as the paper)")
     p.add_argument("--storage", choices=["ros1", "ros2", "mcap", "csv"],
-                   help="barrett: ROS1 bag, ROS 2 bag (sqlite3 or MCAP) or CSV (default ros1); robotiq: csv (default) or mcap")
+                   help="barrett: ROS1 bag, ROS 2 bag (sqlite3 or MCAP) or CSV (default ros1); "
+                        "robotiq: csv (default) or mcap")
 
     p = command("convert", cmd_convert, "raw session/trial -> MCAP and Parquet episodes",
                 "Convert a raw session, one trial folder, or one tabular file into episodes: "

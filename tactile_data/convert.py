@@ -48,8 +48,8 @@ from tactile_data.frames import DEFAULT_SIZE
 from tactile_data.lock import output_lock
 from tactile_data.manifest import (
     STATE_DIR,
-    manifest_path,
     file_record,
+    manifest_path,
     output_problems,
     read_manifest,
     read_manifests,
@@ -156,7 +156,8 @@ def _commit(job: TrialJob, episode_id: str, digest: str, row: dict[str, Any], wr
     if "mcap" in formats and previous:
         row["mcap_path"] = previous["row"]["mcap_path"]
     outputs.update({t.relative_to(job.out).as_posix(): file_record(tmp) for t, tmp in writer.stage.files.items()})
-    writer.stage.remove(p for p in episode_files(job.out, episode_id) if p.relative_to(job.out).as_posix() not in outputs)
+    writer.stage.remove(p for p in episode_files(job.out, episode_id)
+                        if p.relative_to(job.out).as_posix() not in outputs)
     manifest = {"episode_id": episode_id, "content_hash": digest, "converter_version": __version__,
                 "formats": sorted(formats | set(job.formats)), "size": job.size, "options": asdict(job.options),
                 "row": row, "outputs": outputs}
@@ -223,8 +224,10 @@ def convert_one(job: TrialJob) -> TrialResult:
         return _failed(job, episode_id, error, digest)
 
 
-def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None], on_start: Callable[[int], None] | None) -> None:
+def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None],
+                 on_start: Callable[[int], None] | None) -> None:
     """Converts a tabular grasp set (one episode per row) in this process."""
+    assert job.source is not None  # a tabular file has its source before it becomes a job
     try:
         check_file(job.path, job.path.name, MAX_DATA_BYTES)
         episodes, report = FILE_SOURCES[job.source].read_table(job.path, job.options)

@@ -37,10 +37,12 @@ def run_demo(out: Path, *, quiet: bool = False, episodes: int = 6) -> int:
             shutil.rmtree(folder, ignore_errors=True)
         started = time.perf_counter()
         _step(f"synthesising {episodes} {source} trials -> {raw}")
-        with tqdm(unit="frame", desc=f"synth {source}", disable=True if quiet else None, file=sys.stderr, leave=False) as bar:
+        with tqdm(unit="frame", desc=f"synth {source}", disable=True if quiet else None, file=sys.stderr,
+                  leave=False) as bar:
             synthesise(raw, episodes=episodes, seed=0, progress=bar.update)
         _step(f"converting {raw} -> {converted} (--jobs {jobs})")
-        with tqdm(total=episodes, unit="trial", desc="convert", disable=True if quiet else None, file=sys.stderr, leave=False) as bar:
+        with tqdm(total=episodes, unit="trial", desc="convert", disable=True if quiet else None, file=sys.stderr,
+                  leave=False) as bar:
             summary = convert(raw, converted, jobs=jobs, overwrite=True, on_result=lambda _: bar.update())
         for failed in summary.failed:
             print(f"error: {failed.error}", file=sys.stderr)

@@ -35,6 +35,7 @@ class Found:
     path: Path
     source: str | None = None
     problem: str | None = None
+    unknown: bool = False  # no source recognises it (the problem is the generic hint)
 
 
 @dataclass
@@ -88,8 +89,9 @@ def _detect(folder: Path, source: str) -> Found:
     except Exception as error:  # noqa: BLE001 - a detection crash fails this trial only
         return Found(folder, problem=f"{folder.name}: {type(error).__name__}: {str(error).splitlines()[0]}")
     wanted = "any known source" if source == "auto" else f"source {source}"
-    return Found(folder, found) if found else Found(folder, problem=f"{folder.name}: not a trial of {wanted} "
-                                                                     f"({TRIAL_HINT})")
+    if found:
+        return Found(folder, found)
+    return Found(folder, problem=f"{folder.name}: not a trial of {wanted} ({TRIAL_HINT})", unknown=True)
 
 
 def find_trials(src: Path, source: str = "auto", *, out: Path | None = None) -> Discovery:
@@ -117,9 +119,9 @@ def find_trials(src: Path, source: str = "auto", *, out: Path | None = None) -> 
     folders = [d for d in sorted(src.iterdir()) if d.is_dir() and d.resolve() != skip]
     hidden = [d.name for d in folders if d.name.startswith(".")]
     trials = [_detect(d, source) for d in folders if not d.name.startswith(".")]
-    if not any(t.source or not t.problem.endswith(f"({TRIAL_HINT})") for t in trials if t.problem or t.source):
+    if all(t.unknown for t in trials):  # a trial with a problem of its own fails alone instead
         wanted = "any known source" if source == "auto" else f"source {source}"
-        reason = itself.problem if itself.problem and not itself.problem.endswith(f"({TRIAL_HINT})") else TRIAL_HINT
+        reason = TRIAL_HINT if itself.unknown or itself.problem is None else itself.problem
         raise InputError(f"{src}: not a session or trial folder of {wanted} ({reason})")
     notes = [f"{src.name}: hidden folders are not trials: {', '.join(hidden)} (not read)"] if hidden else []
     return Discovery(trials, src, notes)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import builtins
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -100,7 +101,7 @@ class Episode:
             raise ValueError(f"{self.episode_id}: label must be stable, unstable or None, not {self.label!r}")
         self._cache: dict[str, pd.DataFrame] = {}
 
-    def __eq__(self, other: object) -> bool:
+    def __eq__(self, other: builtins.object) -> bool:  # the field `object` shadows the builtin here
         """Equal when the descriptive fields, the stream names and every stream's samples are."""
         if not isinstance(other, Episode):
             return NotImplemented

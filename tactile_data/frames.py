@@ -52,7 +52,8 @@ def preprocess(image: np.ndarray, size: int = DEFAULT_SIZE, *, cropped: bool = F
 def _standard_huffman_segments() -> bytes:
     """The DHT segments of the JPEG standard's tables (Annex K.3), as libjpeg writes them."""
     encoded = cv2.imencode(".jpg", np.zeros((16, 16, 3), np.uint8))[1].tobytes()
-    return b"".join(encoded[start : start + 2 + length] for marker, start, length in _segments(encoded) if marker == 0xC4)
+    return b"".join(encoded[start : start + 2 + length]
+                    for marker, start, length in _segments(encoded) if marker == 0xC4)
 
 
 def _segments(jpeg: bytes) -> list[tuple[int, int, int]]:

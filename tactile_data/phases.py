@@ -129,7 +129,7 @@ def _clean_series(signal: str, series: Series, max_jump_ns: int) -> tuple[Series
 def _clean_imu(imu: pd.DataFrame, max_jump_ns: int) -> tuple[pd.DataFrame, list[str]]:
     """The imu table without infinite values (absent, NaN, as lost packets are), stamp outliers or
     repeated stamps (one row of their columns' means), sorted."""
-    values = imu.select_dtypes("floating")
+    values = imu.select_dtypes(np.floating)
     infinite = np.isinf(values.to_numpy())
     notes = _repair("imu", int(infinite.sum()), "infinite value(s) dropped")
     if infinite.any():
@@ -150,16 +150,23 @@ def clean_signals(signals: Signals, max_jump_ns: int = MAX_JUMP_NS) -> tuple[Sig
     :func:`tactile_data.stamps.jump_outliers`); samples sorted by time; samples sharing one stamp
     merged into their mean. Notes read ``phases: <signal>: <count> <what> (repair)``.
     """
-    cleaned: dict[str, object] = {}
     notes: list[str] = []
-    for name in ("aperture", "contact", "load"):
-        if (series := getattr(signals, name)) is not None:
-            cleaned[name], changes = _clean_series(name, series, max_jump_ns)
-            notes += changes
-    if signals.imu is not None:
-        cleaned["imu"], changes = _clean_imu(signals.imu, max_jump_ns)
+
+    def cleaned(name: str, series: Series | None) -> Series | None:
+        if series is None:
+            return None
+        series, changes = _clean_series(name, series, max_jump_ns)
+        notes.extend(changes)
+        return series
+
+    aperture = cleaned("aperture", signals.aperture)
+    contact = cleaned("contact", signals.contact)
+    load = cleaned("load", signals.load)
+    imu = signals.imu
+    if imu is not None:
+        imu, changes = _clean_imu(imu, max_jump_ns)
         notes += changes
-    return replace(signals, **cleaned), notes
+    return replace(signals, aperture=aperture, contact=contact, load=load, imu=imu), notes
 
 
 def _window(t: np.ndarray, window_s: float) -> int:
@@ -348,7 +355,8 @@ def _segment(signals: Signals) -> tuple[dict[str, Bounds], list[str]]:
     if grasp is None and signals.contact is not None:
         grasp = contact(signals.contact)
         if grasp is not None:
-            notes.append("phases: no closing in the aperture (displacement or joints); grasp onset from tactile contact")
+            notes.append("phases: no closing in the aperture (displacement or joints); "
+                         "grasp onset from tactile contact")
     if grasp is None:
         return {}, ["phases: neither the aperture nor the tactile signal shows the grasp; no phases"]
     onset, stopped = grasp

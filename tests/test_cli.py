@@ -139,6 +139,45 @@ def test_info_reports_a_corrupt_mcap_and_summarises_the_rest(out, tmp_path, caps
     assert main(["info", str(folder / "trial_001.mcap")]) == 2
 
 
+def test_info_on_a_truncated_episodes_table_is_exit_2(out, tmp_path, capsys):
+    copy = Path(shutil.copytree(out / "out", tmp_path / "out"))
+    table = copy / "dataset" / "episodes.parquet"
+    table.write_bytes(table.read_bytes()[:-50])
+    assert main(["info", str(copy)]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {table}: cannot read as a Parquet table (truncated or corrupt")
+
+
+def test_annotate_with_an_unreadable_mcap_counts_only_what_it_did(out, tmp_path, capsys):
+    copy = Path(shutil.copytree(out / "out", tmp_path / "out"))
+    (copy / "episodes" / "trial_001.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(100))
+    assert main(["annotate", str(copy)]) == 1
+    captured = capsys.readouterr()
+    assert captured.out.startswith("annotated 1 episode(s) with automatic phases; left 1 unchanged (errors below)")
+    assert "trial_001.mcap" in captured.err
+
+
+def test_annotate_fills_partial_manual_phases_and_refuses_overlaps(out, tmp_path, capsys):
+    copy = Path(shutil.copytree(out / "out", tmp_path / "out"))
+    auto = td.open_dataset(copy).episode("trial_000").phases
+    start, end = auto["approach"][0], auto["lift"][1]
+    grasp = [start + 500_000_000, start + 1_500_000_000]
+    (tmp_path / "partial.json").write_text(json.dumps({"trial_000": {"grasp": grasp}}))
+    assert main(["annotate", str(copy), "--from", str(tmp_path / "partial.json")]) == 0
+    for episode in (td.open_dataset(copy).episode("trial_000"), td.read_episode(copy / "episodes" / "trial_000.mcap")):
+        assert episode.phases == {"approach": (start, grasp[0]), "grasp": tuple(grasp), "lift": (grasp[1], end)}
+    before = td.read_episode(copy / "episodes" / "trial_001.mcap").phases
+    t0 = before["approach"][0]
+    overlapping = {"trial_001": {"approach": [t0, t0 + 10], "grasp": [t0 + 5, t0 + 20]}}
+    (tmp_path / "bad.json").write_text(json.dumps(overlapping))
+    capsys.readouterr()
+    assert main(["annotate", str(copy), "--from", str(tmp_path / "bad.json")]) == 1
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith("error: trial_001.mcap: approach") and "overlap" in line
+    assert td.read_episode(copy / "episodes" / "trial_001.mcap").phases == before
+    assert main(["validate", str(copy)]) == 0
+
+
 def test_info_shows_unlabelled_episodes_plainly(tmp_path, capsys):
     raw = tmp_path / "raw"
     assert main(["synth", str(raw), "--episodes", "1", "--width", "160", "--duration", "2", "--quiet"]) == 0
@@ -175,7 +214,8 @@ def test_a_table_with_a_missing_column_is_an_input_error(tmp_path, capsys):
     path.write_text("object,ok,ff_1,ff_2\nmug,1,3,4\n")
     assert main(["convert", str(path), str(tmp_path / "out"), "--label-column", "slipped", "--unstable-when", "1",
                  "--pad", "ff=ff_"]) == 2
-    assert capsys.readouterr().err == "error: grasps.csv: no --label-column column 'slipped' (has object, ok, ff_1..2)\n"
+    assert capsys.readouterr().err == ("error: grasps.csv: no --label-column column 'slipped' "
+                                       "(has object, ok, ff_1..2)\n")
 
 
 def test_hand_inputs_that_are_ambiguous_are_refused_or_reported(tmp_path, capsys):
@@ -216,5 +256,6 @@ def test_a_table_row_with_a_bad_cell_fails_alone(tmp_path, capsys):
     path.write_text("object,slipped,ff_1,ff_2\nmug,1,3,4\ncup,0,abc,4\nmug,0,5,6\n")
     assert main(["convert", str(path), str(tmp_path / "out"), "--label-column", "slipped", "--unstable-when", "1",
                  "--pad", "ff=ff_", "--quiet"]) == 1
-    assert "error: grasps.csv: row 1: 1 taxel cells are not numbers (first: column ff_1: 'abc')" in capsys.readouterr().err
+    assert ("error: grasps.csv: row 1: 1 taxel cells are not numbers (first: column ff_1: 'abc')"
+            in capsys.readouterr().err)
     assert td.open_dataset(tmp_path / "out").episodes["episode_id"].tolist() == ["grasps-00000", "grasps-00002"]

@@ -11,12 +11,11 @@ import pandas as pd
 import pytest
 
 import tactile_data as td
+from conftest import real_folder
 from tactile_data.convert import InputError, convert
 from tactile_data.locate import locate
 from tactile_data.synth.exo import synth_exo_session
 from tactile_data.validate import validate
-
-from conftest import real_folder
 
 SMALL = {"width": 192, "height": 108, "duration_s": 3.0}
 
@@ -226,7 +225,8 @@ def test_labels_csv_fills_in_and_trial_json_wins_and_changes_are_seen(raw, tmp_p
     labels.to_csv(raw / "labels.csv", index=False)
     out = tmp_path / "out"
     summary = convert(raw, out)
-    assert summary.notes == [f"{raw.name}/labels.csv: rows for trials that are not in the session: trial_099 (not read)"]
+    assert summary.notes == [f"{raw.name}/labels.csv: rows for trials that are not in the session: "
+                             "trial_099 (not read)"]
     episodes = td.open_dataset(out).episodes.set_index("episode_id")["label"]
     assert episodes["trial_000"] == flipped[truth["trial_000"]]  # from labels.csv
     assert episodes["trial_001"] == truth["trial_001"]  # trial.json wins, and says so

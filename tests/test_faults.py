@@ -278,7 +278,8 @@ def test_signals_stop_promptly_and_workers_die_with_their_parent(long_session, t
     assert 1 <= converted < 6  # stopped, not run to the end
     if signum != signal.SIGKILL:
         assert "leaked" not in stderr
-        assert stderr.strip().splitlines() == ["error: terminated" if signum == signal.SIGTERM else "error: interrupted"]
+        expected = "error: terminated" if signum == signal.SIGTERM else "error: interrupted"
+        assert stderr.strip().splitlines() == [expected]
         assert not [p for p in out.rglob(".~td.*")]
         assert validate(locate(out)) == []
     again = convert(long_session, out)

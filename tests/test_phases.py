@@ -15,8 +15,8 @@ from tactile_data.phases import (
     Signals,
     clean_signals,
     closing,
-    load_onset,
     lift_onset,
+    load_onset,
     resolve_phases,
     segment_phases,
 )

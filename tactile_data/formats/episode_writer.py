@@ -8,8 +8,8 @@ background thread (pyarrow encodes and compresses without the GIL) while MCAP is
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from collections import deque
+from collections.abc import Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -143,6 +143,7 @@ class EpisodeWriter:
         if t_ns is None:
             self._mcap.write_all(self._pending)
             self._pending.clear()
+            return
         while self._pending and self._pending[0][0] <= t_ns:
             self._mcap.write(self._pending.popleft())
 
@@ -173,7 +174,8 @@ class EpisodeWriter:
         return episode_row(episode, stats=self.stats, mcap_path=mcap_rel)
 
 
-def write_episode(episode: Episode, out: Path, formats: Iterable[str] = FORMATS, *, size: int = DEFAULT_SIZE) -> dict[str, Any]:
+def write_episode(episode: Episode, out: Path, formats: Iterable[str] = FORMATS, *,
+                  size: int = DEFAULT_SIZE) -> dict[str, Any]:
     """Writes an Episode that holds its streams (e.g. one read back from MCAP); returns its row."""
     with EpisodeWriter(out, episode.episode_id, formats) as writer:
         fill_writer(writer, episode, size=size)

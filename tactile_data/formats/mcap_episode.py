@@ -18,6 +18,7 @@ import pandas as pd
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import McapReader, SeekingReader
+from mcap.records import Channel, Schema
 from mcap.writer import CompressionType, IndexType, Writer
 from rosbags.serde import SerdeError
 
@@ -113,7 +114,9 @@ class McapEpisodeWriter:
             channel = self._channel(topic, typename)
             counts[channel] += 1
             data = msg if isinstance(msg, bytes) else store.serialize_cdr(msg, typename)
-            add(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=counts[channel])
+            # mcap annotates ``data`` as bytes but writes any buffer; a copy here would cost the hot loop
+            add(channel, log_time=t_ns, data=data,  # type: ignore[arg-type]
+                publish_time=t_ns, sequence=counts[channel])
 
     def write_cdr(self, t_ns: int, topic: str, typename: str, data: bytes | memoryview,
                   sequence: int | None = None) -> None:
@@ -153,6 +156,13 @@ def open_mcap(path: Path) -> Iterator[McapReader]:
     truncated or corrupt file raises becomes an :class:`EpisodeFileError` naming ``path``."""
     with open(path, "rb") as f, mcap_errors(path):
         yield SeekingReader(f, validate_crcs=True, record_size_limit=mcap_size(f))
+
+
+def _schema_name(path: Path, schema: Schema | None, channel: Channel) -> str:
+    """The message type of a channel; every channel of an episode file has one."""
+    if schema is None:
+        raise EpisodeFileError(path, f"{channel.topic} has no schema: not a tactile-data episode")
+    return schema.name
 
 
 def read_mcap_episode(path: Path) -> Episode:
@@ -200,7 +210,7 @@ def read_messages(path: Path, topics: list[str]) -> tuple[dict[str, list[Any]], 
     sequences: dict[str, list[int]] = defaultdict(list)
     with open_mcap(path) as reader:
         for schema, channel, message in reader.iter_messages(topics=topics):
-            messages[channel.topic].append(store.deserialize_cdr(message.data, schema.name))
+            messages[channel.topic].append(store.deserialize_cdr(message.data, _schema_name(path, schema, channel)))
             sequences[channel.topic].append(message.sequence)
     return messages, sequences
 
@@ -221,5 +231,6 @@ def rewrite_mcap_episode(path: Path, episode: Episode) -> None:
             if channel.topic in episode_level:
                 continue
             start_ns = message.log_time if start_ns is None else min(start_ns, message.log_time)
-            writer.write_cdr(message.log_time, channel.topic, schema.name, message.data, message.sequence)
+            writer.write_cdr(message.log_time, channel.topic, _schema_name(path, schema, channel), message.data,
+                             message.sequence)
         writer.finish(episode, start_ns or 0)

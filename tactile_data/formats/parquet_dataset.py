@@ -141,9 +141,10 @@ class StreamStats:
     @property
     def rate_hz(self) -> float | None:
         """Mean sample rate (``None`` below two samples or for one instant)."""
-        if self.count < 2 or self.first_ns is None or self.last_ns == self.first_ns:
+        first, last = self.first_ns, self.last_ns  # both None or both set
+        if self.count < 2 or first is None or last is None or last == first:
             return None
-        return (self.count - 1) * 1e9 / (self.last_ns - self.first_ns)
+        return (self.count - 1) * 1e9 / (last - first)
 
 
 def episode_row(episode: Episode, *, stats: dict[str, StreamStats], mcap_path: str | None) -> dict[str, Any]:

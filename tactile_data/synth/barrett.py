@@ -57,9 +57,9 @@ with them the outcome of a trial, do not depend on the recording length):
   mean pressure over their area (3×3 sub-samples), plus a per-cell offset (0–0.06 N/cm²) and white
   noise (0.03 N/cm²), clipped to 0–15 N/cm². Cell ``k`` of a pad is row ``k // 8`` of the 3×8 grid
   (3 rows across the finger) and column ``k % 8`` (8 columns along it, column 0 at the fingertip),
-  row-major; the palm uses the same indexing with 7 mm cells. Strain: ``0.12 / N · (F_i + 0.5·T_i)`` (normal and tangential load of the finger)
-  plus an offset of 0.02–0.05 and noise of 0.004. Joint positions carry 0.2 mrad of noise;
-  velocities are the derivative of the motion.
+  row-major; the palm uses the same indexing with 7 mm cells. Strain: ``0.12 / N · (F_i + 0.5·T_i)``
+  (normal and tangential load of the finger) plus an offset of 0.02–0.05 and noise of 0.004. Joint
+  positions carry 0.2 mrad of noise; velocities are the derivative of the motion.
 * **Assessment.** ``q = λ_t Σ ln(t_i + 1) + λ_s Σ ln(s_i + 1)`` (CONTRACT §3 defaults) is computed
   from the written values: ``q_closed`` at the end of the closing, ``q_final`` at the last sample.
   Holding grasps keep ``q_final`` well above 0.6, dropped ones fall to about 0.1; a grasp that
@@ -75,8 +75,8 @@ bag takes a few seconds and little memory. ROS 1 bags use the ROS 1 (Noetic) def
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, is_dataclass
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -93,7 +93,6 @@ from tactile_data.synth.hands import (
     Closure,
     CsvRows,
     Dynamics,
-    Section,  # re-exported: tests import it from here
     cell_subsamples,
     clear_outputs,
     close_finger,
@@ -110,6 +109,7 @@ from tactile_data.synth.hands import (
     write_csv_rows,
     write_session,
 )
+from tactile_data.synth.hands import Section as Section  # re-exported: tests import it from here
 from tactile_data.synth.sessions import assign_objects
 from tactile_data.units import STANDARD_GRAVITY as G
 
@@ -690,7 +690,8 @@ class BagSink:
         self.Time = types["builtin_interfaces/msg/Time"]
         self.Tactile = types[TACTILE_TYPE]
         self.JointState = types[JOINT_TYPE]
-        self.has_seq = "seq" in self.Header.__dataclass_fields__
+        assert is_dataclass(self.Header)  # rosbags builds its message types as dataclasses
+        self.has_seq: bool = "seq" in self.Header.__dataclass_fields__
 
     def _header(self, t_ns: int, frame_id: str) -> Any:
         stamp = self.Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))

@@ -816,7 +816,7 @@ CODECS = {"mjpg": ("MJPG", ".avi"), "mp4v": ("mp4v", ".mp4")}
 
 def open_video_writer(path: Path, codec: str, fps: float, width: int, height: int) -> cv2.VideoWriter:
     """A cv2 writer for ``codec`` (FFmpeg backend; OpenCV's own MJPEG writer as fallback)."""
-    fourcc = cv2.VideoWriter_fourcc(*CODECS[codec][0])
+    fourcc = cv2.VideoWriter.fourcc(*CODECS[codec][0])
     writer = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, fourcc, fps, (width, height), True)
     if not writer.isOpened() and codec == "mjpg":
         writer = cv2.VideoWriter(str(path), cv2.CAP_OPENCV_MJPEG, fourcc, fps, (width, height), True)

@@ -26,12 +26,16 @@ DENSE_DT_S = 0.001  # step of the slip simulation
 
 
 class HandObject(Protocol):
-    """What :func:`object_section` reads of an object."""
+    """What :func:`object_section` reads of an object (read-only: frozen dataclasses qualify)."""
 
-    shape: str
-    width_mm: float
-    height_mm: float
-    length_mm: float
+    @property
+    def shape(self) -> str: ...
+    @property
+    def width_mm(self) -> float: ...
+    @property
+    def height_mm(self) -> float: ...
+    @property
+    def length_mm(self) -> float: ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -170,8 +174,8 @@ def close_finger(chain: Chain, q0: Sequence[float], stages: Sequence[Sequence[fl
     contact_travel: list[float] = []
     travel = 0.0
     frozen = -1  # links 0..frozen are blocked by contacts
-    for rates in stages:
-        rates = np.asarray(rates, float)
+    for stage in stages:
+        rates = np.asarray(stage, float)
         moving = np.flatnonzero(rates > 0)
         if not moving.size or moving.min() <= frozen:
             continue
@@ -196,6 +200,7 @@ def close_finger(chain: Chain, q0: Sequence[float], stages: Sequence[Sequence[fl
         knots.append(travel)
         q_knots.append(q.copy())
         if hit_link is not None:
+            assert section is not None  # only a section is hit
             s = np.linspace(0.0, 1.0, SAMPLES_PER_LINK)
             starts, direction = chain.segments(q[None, :])
             pts = starts[0, hit_link] + direction[0, hit_link] * (chain.lengths[hit_link] * s[:, None])

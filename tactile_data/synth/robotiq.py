@@ -77,6 +77,7 @@ from typing import Any
 import numpy as np
 
 from tactile_data.schemas import typestore
+from tactile_data.synth.exo import min_jerk
 from tactile_data.synth.hands import (
     Chain,
     Closure,
@@ -101,7 +102,6 @@ from tactile_data.synth.hands import (
     write_json,
     write_session,
 )
-from tactile_data.synth.exo import min_jerk
 from tactile_data.units import STANDARD_GRAVITY as G
 
 __all__ = ["CATALOGUE", "JOINT_NAMES", "PADS", "PROTOTYPES", "STORAGES", "RobotiqObject", "synth_robotiq_session"]
@@ -341,7 +341,7 @@ def choose_objects(rng: np.random.Generator, episodes: int) -> np.ndarray:
     by_prototype = [rng.permutation([i for i, o in enumerate(CATALOGUE) if o.prototype == k]).tolist()
                     for k in range(len(PROTOTYPES))]
     order = rng.permutation(len(PROTOTYPES)).tolist()
-    chosen = []
+    chosen: list[int] = []
     while len(chosen) < n_objects:
         for k in order:
             if by_prototype[k] and len(chosen) < n_objects:

@@ -179,7 +179,8 @@ def test_unset_header_stamp_takes_the_bag_time(tmp_path):
 
 def test_out_of_order_stamps_are_sorted_and_reported(tmp_path):
     order = [0, 2, 1, 3]
-    records = [("/joint_states", JOINT_STATE, T0 + i, joint_state(T0 + 1000 * k, ["a"], [k])) for i, k in enumerate(order)]
+    records = [("/joint_states", JOINT_STATE, T0 + i, joint_state(T0 + 1000 * k, ["a"], [k]))
+               for i, k in enumerate(order)]
     path = write_bag(tmp_path / "x.bag", "ros1", records)
     found, notes = read_topics(Trial(tmp_path), [path], JOINTS_WANTED)
     data = found["/joint_states"]
@@ -199,7 +200,8 @@ def test_a_stamp_far_from_both_neighbours_is_dropped_as_a_repair(tmp_path, n):
     assert data.t_ns.tolist() == [T0 + i * 10_000_000 for i in kept]
     assert [m.position[0] for m in messages(data)] == kept
     assert notes == [f"/joint_states: {n - 1} messages",
-                     f"x.bag: /joint_states: 1 of {n} time stamps more than 60 s from both neighbours; dropped (repair)"]
+                     f"x.bag: /joint_states: 1 of {n} time stamps more than 60 s from both neighbours; "
+                     "dropped (repair)"]
 
 
 def test_missing_topic_names_the_topics_there_are(tmp_path):
@@ -299,7 +301,8 @@ def test_joint_frame_of_several_layouts_out_of_order_keeps_time_and_joint_order(
     n = 2 * FEW  # enough messages of each length to be decoded in bulk
     names = [["a", "b"] if i % 2 == 0 else ["c"] for i in range(n)]
     order = [i ^ 1 for i in range(n)]  # message i is the (i ^ 1)-th in time: every pair swapped
-    records = [("/joint_states", JOINT_STATE, T0 + i, joint_state(T0 + 1000 * k, names[i], [10 * k + j for j in range(len(names[i]))]))
+    records = [("/joint_states", JOINT_STATE, T0 + i,
+                joint_state(T0 + 1000 * k, names[i], [10 * k + j for j in range(len(names[i]))]))
                for i, k in enumerate(order)]
     found, _ = read_topics(Trial(tmp_path), [write_bag(tmp_path / "x.bag", "ros1", records)], JOINTS_WANTED)
     data = found["/joint_states"]

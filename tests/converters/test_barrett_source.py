@@ -13,11 +13,10 @@ from test_bags import CUSTOM, T0, custom_store, joint_state, stamp, write_bag
 
 import tactile_data as td
 from tactile_data.assessment import AssessmentParams, grasp_quality
-from tactile_data.converters import detect_source
-from tactile_data.converters import barrett
+from tactile_data.convert import convert
+from tactile_data.converters import barrett, detect_source
 from tactile_data.converters.barrett import angle_class, closed_at
 from tactile_data.converters.trial import ConvertOptions, TrialError
-from tactile_data.convert import convert
 from tactile_data.phases import SETTLE_S, Signals, segment_phases
 from tactile_data.schemas import typestore
 
@@ -234,7 +233,8 @@ def test_assessment_options_change_the_label_and_are_stored(tmp_path):
 
 
 def test_angle_class_rounds_to_ten_degree_classes():
-    assert [angle_class(a) for a in (0.0, 4.9, 5.0, 47.0, 355.0, 359.0, -3.0, -7.0, 725.0)] == [0, 0, 1, 5, 0, 0, 0, 35, 1]
+    angles = (0.0, 4.9, 5.0, 47.0, 355.0, 359.0, -3.0, -7.0, 725.0)
+    assert [angle_class(a) for a in angles] == [0, 0, 1, 5, 0, 0, 0, 35, 1]
 
 
 # --- phases -----------------------------------------------------------------------------------------
@@ -337,7 +337,8 @@ def test_bag_without_definitions_converts_with_schemas(tmp_path):
 def test_bag_without_definitions_of_a_type_we_do_not_ship(tmp_path):
     store = custom_store()
     hand = [r for r in records(grasp(20)) if r[1] == TACTILE]
-    grips = [("/joint_states", CUSTOM, t, store.types[CUSTOM](header=stamp(t, store), force=1.0)) for _, _, t, _ in hand]
+    grips = [("/joint_states", CUSTOM, t, store.types[CUSTOM](header=stamp(t, store), force=1.0))
+             for _, _, t, _ in hand]
     trial = tmp_path / "trial_000"
     trial.mkdir()
     write_bag(trial / "grasp", "sqlite3", hand + grips, store=store, definitions=False)
@@ -360,7 +361,8 @@ def test_nan_taxels_are_an_error(tmp_path):
     samples.fingers[[5, 7], 2, :3] = np.nan
     trial = bag_trial(tmp_path, "ros1", samples)
     summary = convert(trial, tmp_path / "out")
-    assert only_failure(summary, tmp_path / "out") == "trial_000/grasp.bag: finger3 has 6 NaN values in 2 of 50 messages"
+    assert (only_failure(summary, tmp_path / "out")
+            == "trial_000/grasp.bag: finger3 has 6 NaN values in 2 of 50 messages")
 
 
 def test_out_of_order_stamps_are_sorted_as_a_repair(tmp_path):
@@ -373,7 +375,8 @@ def test_out_of_order_stamps_are_sorted_as_a_repair(tmp_path):
     write_bag(trial / "grasp.bag", "ros1", recs)
     out = tmp_path / "out"
     summary = convert(trial, out)
-    assert "grasp.bag: /bhand_node/tact_array time stamps were not in order; sorted (repair)" in summary.results[0].report
+    assert ("grasp.bag: /bhand_node/tact_array time stamps were not in order; sorted (repair)"
+            in summary.results[0].report)
     taxels = td.open_dataset(out / "dataset").episode("trial_000").stream("taxels")
     assert taxels["t_ns"].is_monotonic_increasing
     np.testing.assert_array_equal(np.stack(taxels["values"][::4]), samples.fingers[:, 0])

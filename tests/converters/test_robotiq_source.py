@@ -11,10 +11,10 @@ import pytest
 from test_bags import T0, joint_state, stamp, write_bag
 
 import tactile_data as td
+from tactile_data.convert import convert
 from tactile_data.converters import detect_source, robotiq
 from tactile_data.converters.robotiq import Pad, read_pads
 from tactile_data.converters.trial import Trial, TrialError
-from tactile_data.convert import convert
 from tactile_data.phases import segment_phases
 from tactile_data.schemas import typestore
 
@@ -25,7 +25,8 @@ PADS = [
     *({"name": f"f{k}_distal", "rows": 3, "cols": 4, "cells": DISTAL, "fingertip": True} for k in (1, 2, 3)),
     *({"name": f"f{k}_proximal", "rows": 3, "cols": 3, "cells": [[r, c] for r in range(3) for c in range(3)]}
       for k in (1, 2, 3)),
-    {"name": "palm", "rows": 4, "cols": 3, "cells": [[r, c] for r in range(4) for c in range(3)][:11], "fingertip": False},
+    {"name": "palm", "rows": 4, "cols": 3, "cells": [[r, c] for r in range(4) for c in range(3)][:11],
+     "fingertip": False},
 ]
 
 
@@ -62,7 +63,8 @@ def bag_trial(root: Path, kind: str = "ros1", name: str = "trial_000", values: l
                 for p, v in zip(PADS, values)]
         records.append(("/taxels", "tactile_msgs/msg/TaxelArray", int(ti),
                         types["tactile_msgs/msg/TaxelArray"](header=stamp(int(ti)), pads=pads)))
-        records.append(("/joint_states", "sensor_msgs/msg/JointState", int(ti), joint_state(int(ti), JOINTS, position[i])))
+        records.append(("/joint_states", "sensor_msgs/msg/JointState", int(ti),
+                        joint_state(int(ti), JOINTS, position[i])))
     write_bag(trial / {"ros1": "grasp.bag", "bare-mcap": "grasp.mcap"}.get(kind, "grasp"), kind, records)
     return trial
 
@@ -107,7 +109,8 @@ def test_bags_and_csv_give_the_same_episode_with_nan_off_the_cells(tmp_path):
     joints = reference.stream("joints")
     np.testing.assert_array_equal(joints[joints["joint"] == "finger_2_joint_1"]["position"], position[:, 1])
     assert reference.meta["pads"] == [{**p, "fingertip": p.get("fingertip", False)} for p in PADS]
-    assert (reference.source, reference.label, reference.prototype, reference.object) == ("robotiq", "stable", 2, "cube")
+    assert ((reference.source, reference.label, reference.prototype, reference.object)
+            == ("robotiq", "stable", 2, "cube"))
     assert reference.phases_method == "auto"
     assert abs(reference.phases["grasp"][0] - (T0 + 1_000_000_000)) < 100_000_000  # closing onset from the joints
     for kind, episode in episodes.items():

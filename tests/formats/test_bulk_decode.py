@@ -88,7 +88,8 @@ def kitchen(shape: dict[str, Any], rng: np.random.Generator) -> Any:
         flag=bool(rng.integers(2)), **{name: number(dtype) for name, dtype in SCALARS.items()},
         f32=float(floats(1, "f4")[0]), f64=float(floats(1, "f8")[0]), text=shape["text"], words=shape["words"],
         pair=shape["pair"], fixed=floats(3, "f8"), **arrays,
-        pads=[types["tactile_msgs/msg/TaxelPad"](name=name, rows=number("u2"), cols=number("u2"), values=floats(n, "f4"))
+        pads=[types["tactile_msgs/msg/TaxelPad"](name=name, rows=number("u2"), cols=number("u2"),
+                                                 values=floats(n, "f4"))
               for name, n in shape["pads"]],
         vectors=[types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z) for x, y, z in floats(6, "f8").reshape(2, 3)],
         last=float(floats(1, "f8")[0]),

@@ -8,11 +8,11 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from conftest import T0
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tactile_data as td
+from conftest import T0
 from tactile_data.episode import PHASES, Episode
 from tactile_data.formats.episode_writer import mcap_path_of, write_episode
 from tactile_data.formats.parquet_dataset import write_episodes_table
