@@ -18,6 +18,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from tactile_data import __version__
+from tactile_data.atomic import DiskFull
 from tactile_data.episode import ATTENTION
 
 __all__ = ["main"]
@@ -343,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as error:  # noqa: BLE001 - one line unless --debug
         if args.debug:
             raise
-        _error(f"{type(error).__name__}: {error}")
+        _error(str(error) if isinstance(error, DiskFull) else f"{type(error).__name__}: {error}")
         return PROBLEMS
     finally:
         signal.signal(signal.SIGTERM, previous)

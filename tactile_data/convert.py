@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from tactile_data import __version__
-from tactile_data.atomic import DiskFull, remove_stale_temporaries
+from tactile_data.atomic import DiskFull, remove_stale_temporaries, signals_deferred
 from tactile_data.converters import FILE_SOURCES, SOURCES
 from tactile_data.converters.trial import (
     MAX_DATA_BYTES,
@@ -60,6 +60,7 @@ from tactile_data.schemas import table_names
 __all__ = ["ConvertSummary", "InputError", "TrialResult", "convert"]
 
 LONGEST_SUFFIX = len(".parquet")
+STOP_GRACE_S = 2.0  # how long a stopping worker may take to finish putting an episode in place
 
 
 @dataclass(frozen=True)
@@ -311,14 +312,19 @@ def _pool_context() -> multiprocessing.context.BaseContext:
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
-    """Stops a pool at once: pending trials cancelled, running ones killed (their temporaries
-    are removed by the caller, under the lock)."""
+    """Stops a pool at once: pending trials cancelled, running ones abandoned. SIGTERM ends a
+    worker at once, except during the few renames that put an episode in place (held back
+    there); SIGKILL follows for any that does not end. The caller removes their temporaries."""
     processes = list(getattr(pool, "_processes", {}).values())  # the executor offers no terminate
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
-        process.kill()
+        process.terminate()
+    deadline = time.monotonic() + STOP_GRACE_S
     for process in processes:
-        process.join()
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join()
     pool.shutdown(wait=True)
 
 
@@ -402,8 +408,9 @@ def convert(
             else:
                 _convert_trials(todo, jobs, collect, on_start)
         finally:
-            _remove_temporaries(out)
-            _write_episodes_table(out)
+            with signals_deferred():  # a second Ctrl-C must not leave the table behind the manifests
+                _remove_temporaries(out)
+                _write_episodes_table(out)
     return ConvertSummary(sorted(results, key=lambda r: r.episode_id), out, notes)
 
 
