@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tactile_data.converters import SOURCES
-from tactile_data.converters.trial import parse_phases
+from tactile_data.converters.trial import MAX_META_BYTES, TrialError, check_file, parse_phases
 from tactile_data.episode import PHASES, Episode
 from tactile_data.formats.mcap_episode import read_mcap_episode, rewrite_mcap_episode
 from tactile_data.formats.parquet_dataset import EPISODES_FILE, open_dataset, read_episode_rows, write_episodes_table
 from tactile_data.locate import Located
 from tactile_data.lock import output_lock
-from tactile_data.manifest import output_records, read_manifest, write_manifest
+from tactile_data.manifest import STATE_DIR, output_records, read_manifest, write_manifest
 from tactile_data.phases import Signals, resolve_phases
 
 __all__ = ["AnnotateResult", "AnnotationError", "annotate", "read_annotations"]
@@ -32,18 +33,40 @@ def read_annotations(path: Path) -> dict[str, dict[str, tuple[int, int]]]:
         AnnotationError: Unreadable, or bounds that are not ordered integer ns.
     """
     try:
-        if path.suffix.lower() == ".csv":
-            data: dict[str, dict[str, list[int]]] = {}
-            with path.open(newline="", encoding="utf-8") as f:
-                for row in csv.DictReader(f):
-                    data.setdefault(row["episode_id"], {})[row["phase"]] = [int(row["start_ns"]), int(row["end_ns"])]
-        else:
-            data = json.loads(path.read_text(encoding="utf-8"))
+        if not check_file(path, str(path), MAX_META_BYTES):
+            raise AnnotationError(f"{path}: no such file")
+    except TrialError as error:
+        raise AnnotationError(str(error)) from None
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+        data = _csv_annotations(text) if path.suffix.lower() == ".csv" else json.loads(text)
         if not isinstance(data, dict):
             raise ValueError("expected an object {episode_id: {phase: [start_ns, end_ns]}}")
         return {str(episode): parse_phases(phases) for episode, phases in data.items()}
-    except (OSError, KeyError, ValueError, TypeError) as error:
+    except (OSError, ValueError, TypeError) as error:
         raise AnnotationError(f"{path}: {error}") from None
+
+
+def _csv_annotations(text: str) -> dict[str, dict[str, list[int]]]:
+    """``episode_id,phase,start_ns,end_ns`` rows as ``{episode_id: {phase: [start_ns, end_ns]}}``.
+
+    Raises:
+        ValueError: A column is missing, or a row lacks a cell or holds a bound that is no integer.
+    """
+    reader = csv.DictReader(io.StringIO(text))
+    columns = ("episode_id", "phase", "start_ns", "end_ns")
+    if missing := [c for c in columns if c not in (reader.fieldnames or [])]:
+        raise ValueError(f"needs the columns {','.join(columns)} (lacks {', '.join(missing)})")
+    data: dict[str, dict[str, list[int]]] = {}
+    for row in reader:
+        cells = [row.get(c) or "" for c in columns]
+        try:
+            bounds = [int(cells[2]), int(cells[3])]
+        except ValueError:
+            raise ValueError(f"line {reader.line_num}: start_ns and end_ns must be integer ns, "
+                             f"not {cells[2]!r}, {cells[3]!r}") from None
+        data.setdefault(cells[0], {})[cells[1]] = bounds
+    return data
 
 
 def _signals(episode: Episode) -> Signals:
@@ -56,8 +79,9 @@ def _signals(episode: Episode) -> Signals:
 
 
 def _new_phases(episode: Episode, manual: dict[str, dict[str, tuple[int, int]]] | None) -> str | None:
-    """Sets the episode's phases; returns ``"done"``, ``"kept"`` (manual phases win over
-    automatic ones) or ``None`` (not named in the manual annotations).
+    """Sets the episode's phases; returns ``"done"``, ``"same"`` (done, and nothing changed),
+    ``"kept"`` (manual phases win over automatic ones) or ``None`` (not named in the manual
+    annotations).
 
     Raises:
         ValueError: The manual phases overlap or leave the recording.
@@ -66,10 +90,11 @@ def _new_phases(episode: Episode, manual: dict[str, dict[str, tuple[int, int]]] 
         return None
     if manual is None and episode.phases_method == "manual":
         return "kept"
+    before = (episode.phases, episode.phases_method, episode.report)
     given = manual[episode.episode_id] if manual is not None else None
     episode.phases, episode.phases_method, notes = resolve_phases(given, _signals(episode))
     episode.report = [line for line in episode.report if not line.startswith("phases:")] + notes
-    return "done"
+    return "same" if (episode.phases, episode.phases_method, episode.report) == before else "done"
 
 
 @dataclass
@@ -84,9 +109,10 @@ def _convert_output_of(located: Located) -> Path | None:
     """The convert output that holds the located episodes (its dataset and manifests follow them)."""
     if located.dataset is not None:
         return located.dataset.parent
-    folder = located.mcaps[0].parent if located.mcaps else None
-    if folder is not None and folder.name == "episodes" and (folder.parent / "dataset" / EPISODES_FILE).exists():
-        return folder.parent
+    folder = located.mcaps[0].parent if located.mcaps else located.root
+    for candidate in (folder.parent, folder) if folder.name == "episodes" else (folder,):
+        if (candidate / STATE_DIR).is_dir() or (candidate / "dataset" / EPISODES_FILE).exists():
+            return candidate
     return None
 
 
@@ -113,6 +139,7 @@ def _annotate(located: Located, manual: dict[str, dict[str, tuple[int, int]]] | 
     def record(episode: Episode, outcome: str | None) -> None:
         if outcome == "done":
             annotated[episode.episode_id] = episode
+        if outcome in ("done", "same"):
             result.done.append(episode.episode_id)
         elif outcome == "kept":
             result.kept_manual.append(episode.episode_id)
@@ -134,10 +161,10 @@ def _annotate(located: Located, manual: dict[str, dict[str, tuple[int, int]]] | 
             rewrite_mcap_episode(path, episode)
             rewritten[episode.episode_id] = path
         record(episode, outcome)
-    if out is not None:
+    if out is not None and (out / "dataset" / EPISODES_FILE).exists():
         dataset = open_dataset(out / "dataset")
         if located.dataset is not None:  # the dataset itself was named: annotate its other episodes too
-            seen = {*annotated, *result.kept_manual, *result.unreadable}
+            seen = {*result.done, *result.kept_manual, *result.unreadable}
             for episode_id in dataset.episodes["episode_id"]:
                 if episode_id not in seen:
                     episode = dataset.episode(episode_id)
@@ -147,6 +174,7 @@ def _annotate(located: Located, manual: dict[str, dict[str, tuple[int, int]]] | 
                         result.problems.append(f"{EPISODES_FILE}: {episode_id}: {error}; left as it was")
                         result.unreadable.append(episode_id)
         _update_rows(dataset.root, annotated)
+    if out is not None:
         _update_manifests(out, annotated, rewritten)
     result.done.sort()
     return result

@@ -69,13 +69,19 @@ def _out_of_space(error: OSError, target: Path, tmp: Path) -> OSError:
     space; any other error as it is."""
     if isinstance(error, DiskFull) or error.errno not in (errno.ENOSPC, errno.EDQUOT):
         return error
-    try:
-        written = tmp.stat().st_size
-    except OSError:
-        written = 0
+    written, previous = _size(tmp), _size(target)
     free = shutil.disk_usage(target.parent).free
+    need = (f"it needs about {_megabytes(previous)}, the size of its previous version" if previous > written
+            else "it needs more than that")
     return DiskFull(errno.ENOSPC, f"out of disk space writing {target} ({_megabytes(written)} written of it, "
-                                  f"{_megabytes(free)} free; it needs more than that)")
+                                  f"{_megabytes(free)} free; {need})")
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0
 
 
 @contextmanager

@@ -19,7 +19,6 @@ from tqdm import tqdm
 
 from tactile_data import __version__
 from tactile_data.atomic import DiskFull
-from tactile_data.episode import ATTENTION
 
 __all__ = ["main"]
 
@@ -38,6 +37,11 @@ class CliError(Exception):
 
 def _error(message: str) -> None:
     print(f"error: {message}", file=sys.stderr)
+
+
+def _shown(name: str) -> str:
+    """A name as one line shows it (a folder name may hold a newline)."""
+    return name if name.isprintable() else ascii(name)
 
 
 def _warn(message: str) -> None:
@@ -88,8 +92,9 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from tactile_data.assessment import AssessmentParams
     from tactile_data.convert import InputError, convert
     from tactile_data.converters.trial import ConvertOptions
+    from tactile_data.episode import ATTENTION
     from tactile_data.formats.episode_writer import FORMATS
-    from tactile_data.lock import OutputInUse
+    from tactile_data.lock import OutputError
 
     formats = FORMATS if args.format == "both" else (args.format,)
     options = ConvertOptions(
@@ -111,7 +116,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
             summary = convert(args.src, args.out, source=args.source, formats=formats, jobs=args.jobs,
                               overwrite=args.overwrite, verify=args.verify, size=args.size, options=options,
                               on_start=on_start, on_result=lambda _: bar.update())
-        except (InputError, OutputInUse) as error:
+        except (InputError, OutputError) as error:
             raise CliError(str(error)) from None
     for note in summary.notes:
         _warn(note)
@@ -123,11 +128,14 @@ def cmd_convert(args: argparse.Namespace) -> int:
         _error(result.error or result.episode_id)
         if args.debug and result.traceback:
             print(result.traceback, file=sys.stderr)
+        if result.kept_previous:
+            _warn(f"{_shown(result.episode_id)}: its episode from an earlier conversion is kept (fix the inputs and convert "
+                  "again, or remove it)")
     elapsed = time.perf_counter() - started
     print(f"converted {summary.count('converted')}, skipped {summary.count('skipped')} (unchanged), "
           f"failed {len(summary.failed)} of {len(summary.results)} trials in {elapsed:.1f} s -> {args.out}")
     if summary.failed:
-        print(f"failed trials: {', '.join(r.episode_id for r in summary.failed)}", file=sys.stderr)
+        print(f"failed trials: {', '.join(_shown(r.episode_id) for r in summary.failed)}", file=sys.stderr)
     return PROBLEMS if summary.failed else OK
 
 
@@ -173,13 +181,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_annotate(args: argparse.Namespace) -> int:
     from tactile_data.annotate import AnnotationError, annotate, read_annotations
-    from tactile_data.lock import OutputInUse
+    from tactile_data.lock import OutputError
 
     located = _locate(args.path)
     try:
         manual = read_annotations(args.from_file) if args.from_file else None
         result = annotate(located, manual)
-    except (AnnotationError, OutputInUse) as error:
+    except (AnnotationError, OutputError) as error:
         raise CliError(str(error)) from None
     how = f"manual phases from {args.from_file}" if manual is not None else "automatic phases"
     kept = f"; kept the manual phases of {len(result.kept_manual)}" if result.kept_manual else ""
@@ -326,18 +334,23 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the CLI; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return args.handler(args)
-    except CliError as error:
-        _error(str(error))
-        return error.code
+        return _run(build_parser().parse_args(argv))
     except KeyboardInterrupt as error:
         terminated = isinstance(error, Terminated)
         _error("terminated" if terminated else "interrupted")
         return 143 if terminated else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace) -> int:
+    try:
+        return int(args.handler(args))
+    except CliError as error:
+        _error(str(error))
+        return error.code
     except BrokenPipeError:  # e.g. `tactile-data info OUT | head`
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keep the interpreter's final flush quiet
         return OK
@@ -346,8 +359,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         _error(str(error) if isinstance(error, DiskFull) else f"{type(error).__name__}: {error}")
         return PROBLEMS
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ from tactile_data.formats.episode_record import content_hash
 from tactile_data.formats.episode_writer import FORMATS, EpisodeWriter, fill_writer, mcap_path_of
 from tactile_data.formats.parquet_dataset import write_episodes_table
 from tactile_data.frames import DEFAULT_SIZE
-from tactile_data.lock import output_lock
+from tactile_data.lock import OutputError, output_lock
 from tactile_data.manifest import (
     STATE_DIR,
     file_record,
@@ -86,6 +86,7 @@ class TrialResult:
     error: str | None = None
     report: list[str] = field(default_factory=list)
     traceback: str | None = None
+    kept_previous: bool = False  # failed, and its episode from an earlier run is still there
 
 
 @dataclass
@@ -166,22 +167,22 @@ def _commit(job: TrialJob, episode_id: str, digest: str, row: dict[str, Any], wr
     writer.commit()
 
 
-def _failed(job: TrialJob, episode_id: str, error: Exception, digest: str | None = None) -> TrialResult:
-    """A failed trial. Bad inputs lose the episode of older inputs; a failure of the machine
-    (a full disk, a read error) or of the same inputs keeps what was there."""
-    previous = read_manifest(job.out, episode_id)
-    if not isinstance(error, OSError | MemoryError) and not (previous and previous["content_hash"] == digest):
-        remove_files([*episode_files(job.out, episode_id), manifest_path(job.out, episode_id)])
+def _failed(job: TrialJob, episode_id: str, error: Exception) -> TrialResult:
+    """A failed trial. Its episode from earlier inputs, if any, is kept: the raw files may be what
+    broke, and that episode may be the only good copy (the result says so)."""
+    kept = read_manifest(job.out, episode_id) is not None
     if isinstance(error, TrialError):
-        return TrialResult(episode_id, "failed", str(error))
+        return TrialResult(episode_id, "failed", str(error), kept_previous=kept)
     if isinstance(error, DiskFull):
-        return TrialResult(episode_id, "failed", f"{episode_id}: {error}")
+        return TrialResult(episode_id, "failed", f"{episode_id}: {error}", kept_previous=kept)
     first = str(error).splitlines()[0] if str(error) else ""
     return TrialResult(episode_id, "failed", f"{episode_id}: {type(error).__name__}: {first}",
-                       traceback=traceback.format_exc())
+                       traceback=traceback.format_exc(), kept_previous=kept)
 
 
 def _check_name(episode_id: str, out: Path) -> None:
+    if not episode_id.isprintable():
+        raise TrialError(f"{ascii(episode_id)}: the name holds control characters (a newline?); rename the folder")
     limit = os.pathconf(out, "PC_NAME_MAX") - LONGEST_SUFFIX
     if len(os.fsencode(episode_id)) > limit:
         raise TrialError(f"{episode_id[:40]}...: the name is {len(os.fsencode(episode_id))} bytes; output "
@@ -204,7 +205,7 @@ def trial_inputs(job: TrialJob) -> dict[str, str]:
 
 def convert_one(job: TrialJob) -> TrialResult:
     """Converts one trial (in a worker process); never raises but for interruptions."""
-    episode_id, digest = job.path.name, None
+    episode_id = job.path.name
     try:
         if job.problem is not None or job.source is None:
             raise TrialError(job.problem or f"{episode_id}: no source")
@@ -222,7 +223,7 @@ def convert_one(job: TrialJob) -> TrialResult:
             _commit(job, episode_id, digest, writer.prepare(episode), writer, previous)
         return TrialResult(episode_id, "converted", report=episode.report)
     except Exception as error:  # noqa: BLE001 - one bad trial never stops the others
-        return _failed(job, episode_id, error, digest)
+        return _failed(job, episode_id, error)
 
 
 def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None],
@@ -245,7 +246,6 @@ def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None],
         if not isinstance(episode, Episode):  # this row cannot be read: it fails, the others go on
             collect(_failed(job, episode.episode_id, episode))
             continue
-        digest = None
         try:
             if job.options != ConvertOptions():
                 episode.inputs["#options"] = job.options.digest()
@@ -261,7 +261,7 @@ def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None],
                 _commit(job, episode.episode_id, digest, writer.prepare(episode), writer, previous)
             collect(TrialResult(episode.episode_id, "converted", report=episode.report))
         except Exception as error:  # noqa: BLE001 - one bad row never stops the others
-            collect(_failed(job, episode.episode_id, error, digest))
+            collect(_failed(job, episode.episode_id, error))
 
 
 # --- the process pool ---------------------------------------------------------------------------
@@ -329,10 +329,12 @@ def _stop(pool: ProcessPoolExecutor) -> None:
 
 
 def _run_pool(jobs: list[TrialJob], workers: int, on_result: Callable[[TrialResult], None]) -> None:
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_init_worker,
-                               initargs=(os.getpid(),))
+    pool: ProcessPoolExecutor | None = None
     try:
-        futures: dict[Future[TrialResult], TrialJob] = {pool.submit(convert_one, job): job for job in jobs}
+        with signals_deferred():  # a worker half-started by an interrupted submit would outlive us
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_init_worker,
+                                       initargs=(os.getpid(),))
+            futures: dict[Future[TrialResult], TrialJob] = {pool.submit(convert_one, job): job for job in jobs}
         for future in as_completed(futures):
             try:
                 result = future.result()
@@ -341,7 +343,8 @@ def _run_pool(jobs: list[TrialJob], workers: int, on_result: Callable[[TrialResu
                 result = TrialResult(name, "failed", f"{name}: its worker process died ({error})")
             on_result(result)
     except BaseException:
-        _stop(pool)
+        if pool is not None:
+            _stop(pool)
         raise
     pool.shutdown(wait=True)
 
@@ -453,13 +456,16 @@ def _collector(on_result: Callable[[TrialResult], None] | None
 def _make_folder(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputError(f"{out}: cannot be made ({error.strerror or error})") from None
 
 
 def _own_folders(out: Path) -> list[Path]:
     """The folders of OUT that hold our files (and may hold our temporaries)."""
     dataset = out / "dataset"
-    return [out, out / "episodes", dataset, out / STATE_DIR, *(dataset / t for t in table_names()[1:])]
+    return [out / "episodes", dataset, out / STATE_DIR, *(dataset / t for t in table_names()[1:])]
 
 
 def _remove_temporaries(out: Path) -> None:

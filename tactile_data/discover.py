@@ -14,13 +14,14 @@ from pathlib import Path
 
 from tactile_data.converters import FILE_SOURCES, SOURCES
 from tactile_data.converters.trial import MAX_DATA_BYTES, TrialError, check_file
+from tactile_data.manifest import STATE_DIR
 
 __all__ = ["Discovery", "Found", "InputError", "MAX_STREAMED_BYTES", "find_trials", "input_files"]
 
 TRIAL_HINT = ("exo needs tactip_0.<mp4|avi|mkv|mov>; barrett a bag with /bhand_node/tact_array or barrett.csv; "
               "robotiq pads.json with robotiq.csv or a bag")
 READ_WHOLE = {".csv", ".txt", ".json", ".bin", ".yaml", ".yml", ".msg"}  # inputs parsed in memory
-MAX_STREAMED_BYTES = 256 << 30  # videos and bags, read as a stream (hours of 1280x720 video)
+MAX_STREAMED_BYTES = 16 << 30  # videos and bags, read as a stream: an hour of 1280x720 MJPEG
 MAX_DEPTH = 4  # bag folders nest; nothing of ours nests deeper
 
 
@@ -99,24 +100,25 @@ def find_trials(src: Path, source: str = "auto", *, out: Path | None = None) -> 
 
     A session's sub-folder that no source recognises comes back with its problem (it becomes a
     failed trial, not a silent omission). Hidden folders are not trials (a note says so); the
-    output folder ``out``, when it lies inside the session, is passed over.
+    output folder ``out`` and any other convert output inside the session are passed over.
 
     Raises:
         InputError: ``src`` is missing, not a folder, or neither a trial nor a session.
     """
     if not src.exists():
         raise InputError(f"{src}: no such file or folder")
+    if not src.is_dir():
+        raise InputError(f"{src}: not a folder or a regular file (a FIFO or device is never read)")
     if source in FILE_SOURCES:
         raise InputError(f"{src}: --source {source} takes one .csv file, not a folder")
     if source != "auto" and source not in SOURCES:
         raise InputError(f"unknown source {source!r} (known: auto, {', '.join(SOURCES)})")
-    if not src.is_dir():
-        raise InputError(f"{src}: not a folder or a regular file")
     itself = _detect(src, source)
     if itself.source:
         return Discovery([itself], src.parent)
     skip = out.resolve() if out is not None else None
-    folders = [d for d in sorted(src.iterdir()) if d.is_dir() and d.resolve() != skip]
+    folders = [d for d in sorted(src.iterdir())
+               if d.is_dir() and d.resolve() != skip and not (d / STATE_DIR).is_dir()]  # convert outputs
     hidden = [d.name for d in folders if d.name.startswith(".")]
     trials = [_detect(d, source) for d in folders if not d.name.startswith(".")]
     if all(t.unknown for t in trials):  # a trial with a problem of its own fails alone instead

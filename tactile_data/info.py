@@ -22,7 +22,7 @@ __all__ = ["describe"]
 def _mcap_row(path: Path) -> dict:
     """The episode row of an MCAP file: its metadata record, and counts and spans per stream."""
     stats: dict[str, StreamStats] = {}
-    with open_mcap(path) as reader:
+    with open_mcap(path, check_all_crcs=True) as reader:
         fields = next((m.metadata for m in reader.iter_metadata() if m.name == METADATA_NAME), {})
         for _, channel, message in reader.iter_messages(log_time_order=False):
             stream = stream_of_topic(channel.topic)

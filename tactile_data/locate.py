@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tactile_data.formats.parquet_dataset import EPISODES_FILE
+from tactile_data.manifest import STATE_DIR
 
 __all__ = ["Located", "NotAnEpisodePath", "locate"]
 
@@ -24,10 +25,12 @@ class Located:
 
 
 def locate(path: Path) -> Located:
-    """Finds the episodes a PATH argument names.
+    """Finds the episodes a PATH argument names. A convert output (a folder holding
+    ``.tactile-data/``) or its ``episodes/`` folder may hold none: a convert whose every trial
+    failed, or that was stopped before its first episode, leaves a valid, empty output.
 
     Raises:
-        NotAnEpisodePath: Missing, or holds neither MCAP episodes nor a dataset.
+        NotAnEpisodePath: Missing, or holds neither MCAP episodes nor a dataset and is no convert output.
     """
     if not path.exists():
         raise NotAnEpisodePath(f"{path}: no such file or folder")
@@ -38,6 +41,7 @@ def locate(path: Path) -> Located:
     dataset = next((d for d in (path, path / "dataset") if (d / EPISODES_FILE).exists()), None)
     episodes = path / "episodes" if (path / "episodes").is_dir() else path
     mcaps = tuple(sorted(p for p in episodes.glob("*.mcap") if not p.name.startswith(".")))
-    if not mcaps and dataset is None:
+    outputs = [path, *([path.parent] if path.name == "episodes" else [])]
+    if not mcaps and dataset is None and not any((o / STATE_DIR).is_dir() for o in outputs):
         raise NotAnEpisodePath(f"{path}: holds no episodes (no episodes/*.mcap, no dataset/{EPISODES_FILE})")
     return Located(path, mcaps, dataset)

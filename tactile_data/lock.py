@@ -10,12 +10,16 @@ from pathlib import Path
 
 from tactile_data.manifest import STATE_DIR
 
-__all__ = ["LOCK_NAME", "OutputInUse", "output_lock"]
+__all__ = ["LOCK_NAME", "OutputError", "OutputInUse", "output_lock"]
 
 LOCK_NAME = "lock"
 
 
-class OutputInUse(RuntimeError):
+class OutputError(RuntimeError):
+    """The output folder cannot be used: not writable, or its state folder is not ours (exit 2)."""
+
+
+class OutputInUse(OutputError):
     """Another process holds the output's lock (exit code 2)."""
 
 
@@ -28,10 +32,15 @@ def output_lock(out: Path) -> Iterator[None]:
 
     Raises:
         OutputInUse: Another process holds it; the message names its pid.
+        OutputError: The lock cannot be made (a read-only folder, a folder or link in its place).
     """
     state = out / STATE_DIR
-    state.mkdir(parents=True, exist_ok=True)
-    fd = os.open(state / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    path = state / LOCK_NAME
+    try:
+        state.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)  # a link could point anywhere
+    except OSError as error:
+        raise OutputError(f"{path}: cannot be used as the output's lock ({error.strerror or error})") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -371,7 +371,8 @@ def validate_outputs(out: Path) -> list[str]:
     for path in _episode_files(out):
         rel = path.relative_to(out).as_posix()
         if rel not in listed and path.stem not in unreadable:
-            problems.append(f"{rel}: not listed in any manifest (an interrupted convert? run convert again)")
+            problems.append(f"{rel}: not listed in any manifest: not written by convert into this output "
+                            "(remove it), or left by an interrupted run (run convert again)")
     return problems + _episode_table_problems(out, manifests, unreadable)
 
 

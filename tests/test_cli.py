@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -259,3 +260,36 @@ def test_a_table_row_with_a_bad_cell_fails_alone(tmp_path, capsys):
     assert ("error: grasps.csv: row 1: 1 taxel cells are not numbers (first: column ff_1: 'abc')"
             in capsys.readouterr().err)
     assert td.open_dataset(tmp_path / "out").episodes["episode_id"].tolist() == ["grasps-00000", "grasps-00002"]
+
+
+def test_annotate_holds_the_lock_of_an_mcap_only_output_and_rewrites_nothing_unchanged(tmp_path, capsys):
+    from tactile_data.lock import output_lock
+
+    raw, out = tmp_path / "raw", tmp_path / "out"
+    assert main(["synth", str(raw), "--episodes", "1", "--width", "160", "--duration", "2", "--quiet"]) == 0
+    assert main(["convert", str(raw), str(out), "--format", "mcap", "--quiet"]) == 0
+    with output_lock(out):
+        assert main(["annotate", str(out)]) == 2
+    assert "is in use by tactile-data pid" in capsys.readouterr().err
+    mcap = out / "episodes" / "trial_000.mcap"
+    stamp = (mcap.stat().st_ino, mcap.stat().st_mtime_ns)
+    assert main(["annotate", str(out)]) == 0
+    assert main(["annotate", str(out)]) == 0  # the same phases again: nothing is rewritten
+    assert (mcap.stat().st_ino, mcap.stat().st_mtime_ns) == stamp
+    assert main(["validate", str(out)]) == 0
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("episode_id,phase,start_ns,end_ns\ntrial_000,grasp,5\n", "line 2: start_ns and end_ns must be integer ns, not '5', ''"),
+    ("episode_id,phase\n", "needs the columns episode_id,phase,start_ns,end_ns (lacks start_ns, end_ns)"),
+    (None, "not a regular file (a FIFO)"),
+])
+def test_annotation_files_that_cannot_be_used_are_one_line_and_exit_2(out, tmp_path, capsys, text, message):
+    path = tmp_path / "phases.csv"
+    if text is None:
+        os.mkfifo(path)  # would block for ever
+    else:
+        path.write_text(text)
+    assert main(["annotate", str(out / "out"), "--from", str(path)]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {path}: ") and message in line

@@ -250,14 +250,15 @@ def test_a_session_folder_that_is_no_trial_fails_loudly(raw, tmp_path):
     assert failed.error.startswith("trial_001: not a trial of any known source (exo needs tactip_0.<mp4|avi|mkv|mov>;")
 
 
-def test_a_trial_that_now_fails_loses_its_old_episode(raw, tmp_path):
+def test_a_trial_that_now_fails_keeps_its_old_episode(raw, tmp_path):
     out = tmp_path / "out"
     convert(raw, out)
-    (raw / "trial_002" / "displacement.csv").write_text("t_ns,mm\n1,abc\n")
+    before = (out / "episodes" / "trial_002.mcap").read_bytes()
+    (raw / "trial_002" / "displacement.csv").write_text("t_ns,mm\n1,abc\n")  # the raw file broke
     summary = convert(raw, out)
-    assert [r.episode_id for r in summary.failed] == ["trial_002"]
-    assert sorted(td.open_dataset(out).episodes["episode_id"]) == ["trial_000", "trial_001"]
-    assert not list(out.rglob("trial_002*"))
+    assert [(r.episode_id, r.kept_previous) for r in summary.failed] == [("trial_002", True)]
+    assert sorted(td.open_dataset(out).episodes["episode_id"]) == ["trial_000", "trial_001", "trial_002"]
+    assert (out / "episodes" / "trial_002.mcap").read_bytes() == before  # the only good copy
     assert validate(locate(out)) == []
 
 

@@ -292,3 +292,42 @@ def test_the_manifest_lists_every_output_with_its_size(out):
     assert set(manifest["outputs"]) == {"episodes/trial_000.mcap", *(f"dataset/{t}/trial_000.parquet"
                                                                      for t in ("displacement", "frames", "imu"))}
     assert all(record["size"] == (out / rel).stat().st_size for rel, record in manifest["outputs"].items())
+
+
+@pytest.mark.parametrize("damage", ["lock is a folder", "state is a file", "lock is a link"])
+def test_an_output_whose_state_is_not_ours_is_one_line_and_exit_2(raw, tmp_path, damage):
+    out = tmp_path / "out"
+    outside = tmp_path / "outside.txt"
+    if damage == "state is a file":
+        out.mkdir()
+        (out / ".tactile-data").write_text("not ours")
+    else:
+        (out / ".tactile-data").mkdir(parents=True)
+        lock = out / ".tactile-data" / "lock"
+        lock.mkdir() if damage == "lock is a folder" else lock.symlink_to(outside)
+    result = run_cli("convert", str(raw), str(out), "--quiet")
+    assert result.returncode == 2 and not outside.exists()
+    [line] = result.stderr.splitlines()
+    assert line.startswith(f"error: {out}/.tactile-data/lock: cannot be used as the output's lock (")
+
+
+def test_older_outputs_inside_the_session_and_control_characters_in_names(raw, tmp_path):
+    assert not convert(raw, raw / "old-out").failed
+    (raw / "trial_002").rename(raw / "bad\nname")
+    summary = convert(raw, tmp_path / "out")
+    assert [r.episode_id for r in summary.results] == ["bad\nname", "trial_000", "trial_001"]
+    [failed] = summary.failed
+    assert failed.error == "'bad\\nname': the name holds control characters (a newline?); rename the folder"
+
+
+def test_a_glitch_of_several_stamps_in_a_row_is_dropped(raw, tmp_path):
+    log = raw / "trial_000" / "displacement.csv"
+    lines = log.read_text().splitlines()
+    for i in (101, 102, 103):
+        t, mm = lines[i].split(",")
+        lines[i] = f"{int(t) + 10**15},{mm}"
+    log.write_text("\n".join(lines) + "\n")
+    summary = convert(raw / "trial_000", tmp_path / "out")
+    assert not summary.failed
+    assert td.open_dataset(tmp_path / "out").episodes["duration_s"].iloc[0] < 10
+    assert any("3 " in line and "(repair)" in line for line in summary.results[0].report), summary.results[0].report

@@ -132,7 +132,16 @@ def test_files_no_manifest_lists_and_unreadable_manifests_are_reported(out):
     shutil.copy(out / "dataset" / "imu" / "trial_042.parquet", out / "dataset" / "imu" / "stray.parquet")
     (out / STATE_DIR / "trial_043.json").write_text("{")  # a power cut mid-write
     problems = validate(locate(out))
-    assert ("dataset/imu/stray.parquet: not listed in any manifest (an interrupted convert? run convert again)"
-            in problems)
+    assert ("dataset/imu/stray.parquet: not listed in any manifest: not written by convert into this output "
+            "(remove it), or left by an interrupted run (run convert again)") in problems
     assert f"{STATE_DIR}/trial_043.json: unreadable or malformed manifest (run convert again)" in problems
     assert not [p for p in problems if "trial_043" in p and "not listed" in p]  # its manifest is the one problem
+
+
+def test_a_foreign_episode_file_is_reported_with_what_to_do(out, tmp_path, episode):
+    """An .mcap copied into episodes/ from elsewhere: convert never lists it, so "run convert again" alone misleads."""
+    other = write_output(tmp_path / "other", [dataclasses.replace(episode, episode_id="foreign")])
+    shutil.copy(other / "episodes" / "foreign.mcap", out / "episodes" / "foreign.mcap")
+    problems = validate(locate(out))
+    assert problems == ["episodes/foreign.mcap: not listed in any manifest: not written by convert into this output "
+                        "(remove it), or left by an interrupted run (run convert again)"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import struct
+import zlib
 from collections import defaultdict
 from collections.abc import Iterable, Iterator
 from contextlib import AbstractContextManager, ExitStack, contextmanager
@@ -17,6 +18,7 @@ from typing import Any, BinaryIO
 import pandas as pd
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
 from mcap.reader import McapReader, SeekingReader
 from mcap.records import Channel, Schema
 from mcap.writer import CompressionType, IndexType, Writer
@@ -55,7 +57,12 @@ METADATA_NAME = "tactile_data.episode"
 CHUNK_SIZE = 4 * 1024 * 1024
 # What mcap, zstd and rosbags raise on a truncated or corrupt file (CRC mismatches are ValueErrors).
 MCAP_ERRORS = (McapError, SerdeError, zstandard.ZstdError, struct.error, EOFError, ValueError)
-MIN_SIZE = 8 + 29 + 8  # magic, footer, magic
+MAGIC_SIZE = 8
+FOOTER = struct.Struct("<BQQQI")  # opcode, record length (20), summary start, summary offsets start, summary CRC
+DATA_END = struct.Struct("<BQI")  # opcode, record length (4), data section CRC: the last record of the data section
+RECORD_PREFIX = 1 + 8  # a record's opcode and length
+MIN_SIZE = MAGIC_SIZE + FOOTER.size + MAGIC_SIZE
+CRC_BLOCK = 1 << 20
 
 
 class McapEpisodeWriter:
@@ -150,11 +157,61 @@ def mcap_size(f: BinaryIO) -> int:
     return size
 
 
+def _crc32(f: BinaryIO, start: int, end: int) -> int:
+    """The CRC-32 of the bytes ``start:end`` of a file, read in blocks."""
+    f.seek(start)
+    crc, left = 0, end - start
+    while left > 0:
+        block = f.read(min(left, CRC_BLOCK))
+        if not block:
+            raise EndOfFile(f"the file ends at byte {end - left}, before byte {end}")
+        crc = zlib.crc32(block, crc)
+        left -= len(block)
+    return crc
+
+
+def check_crcs(f: BinaryIO) -> None:
+    """Checks the CRCs that a seeking reader leaves unchecked: the data section's (the header,
+    schema, channel and metadata records and the chunks, against the DataEnd record) and the
+    summary's (against the footer). A CRC of zero was not computed (files written without
+    CRCs): nothing to check it against.
+
+    Raises:
+        McapError: A CRC differs, or the footer or DataEnd record is not where MCAP puts them.
+    """
+    size = mcap_size(f)
+    footer_at = size - MAGIC_SIZE - FOOTER.size
+    f.seek(footer_at)
+    opcode, length, summary_start, _, summary_crc = FOOTER.unpack(f.read(FOOTER.size))
+    summary_at = summary_start or footer_at  # no summary: the footer follows the DataEnd record
+    if opcode != Opcode.FOOTER or length != FOOTER.size - RECORD_PREFIX or not (
+            MAGIC_SIZE + DATA_END.size <= summary_at <= footer_at):
+        raise McapError("no valid footer at the end of the file")
+    data_end_at = summary_at - DATA_END.size
+    f.seek(data_end_at)
+    opcode, length, data_crc = DATA_END.unpack(f.read(DATA_END.size))
+    if opcode != Opcode.DATA_END or length != DATA_END.size - RECORD_PREFIX:
+        raise McapError("no DataEnd record where the footer puts the end of the data section")
+    if summary_crc and _crc32(f, summary_at, size - MAGIC_SIZE - 4) != summary_crc:
+        raise McapError("summary CRC mismatch")
+    if data_crc and _crc32(f, 0, data_end_at) != data_crc:
+        raise McapError("data section CRC mismatch")
+
+
 @contextmanager
-def open_mcap(path: Path) -> Iterator[McapReader]:
+def open_mcap(path: Path, *, check_all_crcs: bool = False) -> Iterator[McapReader]:
     """Opens an MCAP file; chunk CRCs are checked on every read, and inside the block what a
-    truncated or corrupt file raises becomes an :class:`EpisodeFileError` naming ``path``."""
+    truncated or corrupt file raises becomes an :class:`EpisodeFileError` naming ``path``.
+
+    Args:
+        path: The file.
+        check_all_crcs: Also check the data section and summary CRCs first (:func:`check_crcs`):
+            one pass over the file, for callers that use records outside the chunks (metadata).
+    """
     with open(path, "rb") as f, mcap_errors(path):
+        if check_all_crcs:
+            check_crcs(f)
+            f.seek(0)  # the reader starts at the opening magic
         yield SeekingReader(f, validate_crcs=True, record_size_limit=mcap_size(f))
 
 
@@ -168,10 +225,14 @@ def _schema_name(path: Path, schema: Schema | None, channel: Channel) -> str:
 def read_mcap_episode(path: Path) -> Episode:
     """Returns the episode stored in an MCAP file; streams are read when first asked for.
 
+    The metadata record lies outside every chunk, so the data section CRC is checked first (one
+    streaming pass over the file, a few ms for a 7 s two-camera episode), and the summary CRC;
+    each stream's chunk CRCs are checked when it is read.
+
     Raises:
         EpisodeFileError: The file is truncated, corrupt, or not an MCAP episode written by tactile-data.
     """
-    with open_mcap(path) as reader:
+    with open_mcap(path, check_all_crcs=True) as reader:
         summary = reader.get_summary()
         fields = next((m.metadata for m in reader.iter_metadata() if m.name == METADATA_NAME), None)
         if fields is None:
