@@ -129,8 +129,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
         if args.debug and result.traceback:
             print(result.traceback, file=sys.stderr)
         if result.kept_previous:
-            _warn(f"{_shown(result.episode_id)}: its episode from an earlier conversion is kept (fix the inputs and convert "
-                  "again, or remove it)")
+            _warn(f"{_shown(result.episode_id)}: its episode from an earlier conversion is kept "
+                  "(fix the inputs and convert again, or remove it)")
     elapsed = time.perf_counter() - started
     print(f"converted {summary.count('converted')}, skipped {summary.count('skipped')} (unchanged), "
           f"failed {len(summary.failed)} of {len(summary.results)} trials in {elapsed:.1f} s -> {args.out}")

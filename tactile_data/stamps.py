@@ -16,8 +16,9 @@ def jump_outliers(t_ns: np.ndarray, max_jump_ns: int = MAX_JUMP_NS) -> np.ndarra
     The stamps are cut into runs where consecutive stamps are more than ``max_jump_ns`` apart. A
     run in the middle is a glitch when the stamps on either side of it are close to each other
     (the clock jumped away and came back) and it holds fewer than half of the stamps; then a run
-    cut off at an end, when it is short (at most 5 stamps or 5 % of them, and fewer than half). A step that the later stamps follow (a clock jump, a pause) is kept.
-    Call it before sorting: once sorted, a late stamp has moved to the end.
+    cut off at an end, when it is short (at most 5 stamps or 5 % of them, and fewer than half).
+    A step that the later stamps follow (a clock jump, a pause) is kept. Call it before sorting:
+    once sorted, a late stamp has moved to the end.
     """
     t = np.asarray(t_ns).astype(np.float64)  # float differences cannot overflow
     mask = np.zeros(len(t), bool)

@@ -280,7 +280,8 @@ def test_annotate_holds_the_lock_of_an_mcap_only_output_and_rewrites_nothing_unc
 
 
 @pytest.mark.parametrize(("text", "message"), [
-    ("episode_id,phase,start_ns,end_ns\ntrial_000,grasp,5\n", "line 2: start_ns and end_ns must be integer ns, not '5', ''"),
+    ("episode_id,phase,start_ns,end_ns\ntrial_000,grasp,5\n",
+     "line 2: start_ns and end_ns must be integer ns, not '5', ''"),
     ("episode_id,phase\n", "needs the columns episode_id,phase,start_ns,end_ns (lacks start_ns, end_ns)"),
     (None, "not a regular file (a FIFO)"),
 ])
