@@ -27,8 +27,8 @@ from tactile_data.converters.trial import (
     set_phases,
     time_outliers,
 )
-from tactile_data.converters.video import VIDEO_SUFFIXES, VideoError, VideoInfo, iter_frames, probe
-from tactile_data.converters.witmotion import ImuError, parse_imu_bin, parse_imu_text, read_times_csv
+from tactile_data.converters.video import VideoError, VideoInfo, iter_frames, probe, video_names
+from tactile_data.converters.witmotion import ImuError, ImuReport, parse_imu_bin, parse_imu_text, read_times_csv
 from tactile_data.episode import LOSS, REPAIR, Episode
 from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord
 from tactile_data.frames import DEFAULT_SIZE, preprocess
@@ -40,23 +40,27 @@ SOURCE = "exo"
 MAX_CAMERAS = 8
 DEFAULT_FPS = 30.0  # the paper's rate, for a container that states none
 IMU_TEXT = ("imu.txt", "imu.csv")
+TIMES_CSV = "imu.bin.times.csv"
 # Frames a frame log may list out of time order that are held back (JPEG and ML-ready pixels,
 # some 100 kB each at 720p) to pass them on in time order; a log further out of order fails.
 MAX_REORDER_FRAMES = 64
 
 
 def video_of(trial: Trial, camera: int) -> Path | None:
-    """Returns ``tactip_<camera>.<video suffix>`` of a trial, if there is one.
+    """Returns ``tactip_<camera>.<video suffix>`` of a trial (the suffix in any case), if there is one.
 
     Raises:
-        TrialError: Two videos for the camera, or one that is not a regular file.
+        TrialError: Two videos for the camera (``tactip_0.avi`` and ``tactip_0.mkv``, or
+            ``tactip_0.avi`` and ``tactip_0.AVI``), or one that is not a regular file.
     """
-    return trial.find_one([f"tactip_{camera}{s}" for s in VIDEO_SUFFIXES], f"tactip_{camera}", max_bytes=None)
+    stream = f"tactip_{camera}"
+    return trial.find_one(video_names(trial.path, stream), stream, max_bytes=None)
 
 
 def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is an exoskeleton trial."""
-    return any((trial_dir / f"tactip_0{s}").exists() for s in VIDEO_SUFFIXES)
+    """Tells whether a folder is an exoskeleton trial: it holds ``tactip_0.<video suffix>``
+    (the suffix in any case)."""
+    return any((trial_dir / name).exists() for name in video_names(trial_dir, "tactip_0"))
 
 
 def read_offset_times(trial: Trial) -> tuple[np.ndarray, np.ndarray] | None:
@@ -65,7 +69,7 @@ def read_offset_times(trial: Trial) -> tuple[np.ndarray, np.ndarray] | None:
     Raises:
         TrialError: The file is not a table of increasing offsets and times.
     """
-    path = trial.find("imu.bin.times.csv")
+    path = trial.find(TIMES_CSV)
     if path is None:
         return None
     try:
@@ -85,28 +89,44 @@ def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | No
             origin of rate-timed samples.
 
     Raises:
-        TrialError: An IMU file exists but yields no samples, or two text exports are there.
+        TrialError: An IMU file exists but cannot be read or yields no samples (the message names
+            it, or ``imu.bin.times.csv`` when that is what is wrong), or two text exports are
+            there.
     """
     binary, text = trial.find("imu.bin"), trial.find_one(IMU_TEXT, "the IMU text export")
     source = binary or text
     if source is None:
         return None, ["imu: absent"]
     notes = [f"{text.name}: not read, imu.bin is the IMU recording {REPAIR}"] if binary and text else []
+    offset_times = read_offset_times(trial) if source is binary else None
     try:
         if source is binary:
-            df, report = parse_imu_bin(binary.read_bytes(), offset_times=read_offset_times(trial),
+            df, report = parse_imu_bin(binary.read_bytes(), offset_times=offset_times,
                                        start_time_ns=start_time_ns, rate_hz=trial.imu_rate_hz)
         else:
             df, report = parse_imu_text(source, start_time_ns=start_time_ns, rate_hz=trial.imu_rate_hz)
     except ImuError as error:
         raise TrialError(f"{trial.rel(source.name)}: {error}") from None
+    except OSError as error:
+        raise TrialError(f"{trial.rel(source.name)}: cannot be read ({error.strerror or error})") from None
     lost = report.bad_checksum + report.skipped_bytes + report.bad_rows > 0
     line = f"{source.name}: {report.summary()}" + (f" {LOSS}" if lost else "")
     if report.outlier_stamps and not lost:
         line += f" {REPAIR}"
     if report.timing in ("chip time", "host time") and start_time_ns is None:
         line += f"; {report.timing} stamps taken as UTC (no start_time_ns to place them on the host clock) {REPAIR}"
-    return df, [line, *notes]
+    return df, [line, *backward_notes(source.name, report), *notes]
+
+
+def backward_notes(name: str, report: ImuReport) -> list[str]:
+    """The report line on IMU times that go backwards (none without)."""
+    count = report.backward_stamps
+    if not count:
+        return []
+    if report.kind == "bin":
+        return [f"{TIMES_CSV}: {count} rows' times go backwards (the first at offset {report.first_backward}); "
+                f"left out, the samples timed by the rows around them, in time order {REPAIR}"]
+    return [f"{name}: {count} readings' time stamps go backwards; readings sorted by time {REPAIR}"]
 
 
 def read_displacement(trial: Trial) -> tuple[pd.DataFrame | None, list[str]]:

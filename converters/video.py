@@ -7,6 +7,7 @@ domain; every other codec is decoded and re-encoded as JPEG.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,14 +17,34 @@ import numpy as np
 from tactile_data.frames import CROP_FRACTION, DEFAULT_SIZE, crop_square, ensure_huffman_tables, preprocess
 from tactile_data.opencv import cv2
 
-__all__ = ["JPEG_QUALITY", "VIDEO_SUFFIXES", "VideoError", "VideoInfo", "iter_frames", "probe"]
+__all__ = ["JPEG_QUALITY", "VIDEO_SUFFIXES", "VideoError", "VideoInfo", "is_video_name", "iter_frames", "probe",
+           "video_names"]
 
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")  # in any case: tactip_0.AVI is a video too
 JPEG_QUALITY = 90
 # Containers whose frame count OpenCV reads from the file rather than estimating it.
 EXACT_COUNT_SUFFIXES = (".mp4", ".avi", ".mov")
 REDUCED_GRAYSCALE = ((8, cv2.IMREAD_REDUCED_GRAYSCALE_8), (4, cv2.IMREAD_REDUCED_GRAYSCALE_4),
                      (2, cv2.IMREAD_REDUCED_GRAYSCALE_2))
+
+
+def is_video_name(name: str, stem: str) -> bool:
+    """Tells whether a file name is ``stem`` plus a video suffix, the suffix in any case
+    (``tactip_0.avi``, ``tactip_0.AVI``, ``tactip_0.Mp4``)."""
+    base, dot, suffix = name.rpartition(".")
+    return bool(dot) and base == stem and f".{suffix.lower()}" in VIDEO_SUFFIXES
+
+
+def video_names(folder: Path, stem: str) -> list[str]:
+    """Returns the names in ``folder`` that are ``stem`` plus a video suffix in any case, in the
+    order of :data:`VIDEO_SUFFIXES` (then by name).
+
+    The folder is listed rather than probed name by name, so that a case-insensitive filesystem
+    yields each file once, under its own spelling; on a case-sensitive one ``tactip_0.avi`` and
+    ``tactip_0.AVI`` are two files.
+    """
+    names = [name for name in os.listdir(folder) if is_video_name(name, stem)]
+    return sorted(names, key=lambda name: (VIDEO_SUFFIXES.index(Path(name).suffix.lower()), name))
 
 
 class VideoError(ValueError):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import re
+from bisect import bisect_right
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +20,7 @@ import pandas as pd
 from tactile_data.stamps import jump_outliers
 from tactile_data.units import STANDARD_GRAVITY
 
-__all__ = ["COLUMNS", "ImuError", "ImuReport", "encode_imu_bin", "parse_imu_bin", "parse_imu_text",
+__all__ = ["COLUMNS", "ImuError", "ImuReport", "encode_imu_bin", "forward_rows", "parse_imu_bin", "parse_imu_text",
            "read_times_csv"]
 
 G = STANDARD_GRAVITY  # m/s² per g
@@ -32,6 +33,7 @@ GYRO_SCALE = np.deg2rad(2000) / 32768  # rad/s per count
 ANGLE_SCALE = 180 / 32768  # degree per count
 QUAT_SCALE = 1 / 32768
 TEMP_SCALE = 1 / 100  # °C per count
+INT64_MAX = 2**63 - 1
 
 ORIENTATION = ("orientation_x", "orientation_y", "orientation_z", "orientation_w")
 ANGULAR_VELOCITY = ("angular_velocity_x", "angular_velocity_y", "angular_velocity_z")
@@ -72,6 +74,12 @@ class ImuReport:
     ``outlier_stamps`` counts the time stamps that jump far from both neighbours
     (:func:`tactile_data.stamps.jump_outliers`): raw bytes leave out such times.csv rows and chip
     times (placing their cycles by the others), text drops such readings.
+
+    ``backward_stamps`` counts the time stamps that go backwards. Raw bytes leave out the
+    times.csv rows that do (the fewest that leave the others in time order, see
+    :func:`forward_rows`; ``first_backward`` is the byte offset of the first), so that the samples
+    keep the order of their bytes; text sorts its readings by time (stable). Neither is in
+    :meth:`summary`: they are repairs, reported apart.
     """
 
     kind: str
@@ -86,6 +94,8 @@ class ImuReport:
     duplicate_rows: int = 0
     bad_rows: int = 0
     outlier_stamps: int = 0
+    backward_stamps: int = 0
+    first_backward: int | None = None  # raw bytes: offset of the first times.csv row left out
 
     def summary(self) -> str:
         """One line, e.g. ``"4020 packets, 312 bad checksum, 57 bytes skipped, ..."``."""
@@ -240,6 +250,9 @@ def _rate_times(count: int, start_time_ns: int | None, rate_hz: float | None) ->
         raise ImuError(f"imu_rate_hz must be positive, got {rate_hz}")
     if start_time_ns is None:
         raise ImuError("timing by imu_rate_hz needs start_time_ns (in trial.json)")
+    if int(start_time_ns) + max(count - 1, 0) * 1e9 / rate_hz >= INT64_MAX:
+        raise ImuError(f"{count} samples at imu_rate_hz {rate_hz} from start_time_ns {start_time_ns} end "
+                       "beyond int64 ns")
     return int(start_time_ns) + np.rint(np.arange(count) * (1e9 / rate_hz)).astype(np.int64)
 
 
@@ -247,32 +260,93 @@ def _rate_times(count: int, start_time_ns: int | None, rate_hz: float | None) ->
 # Raw bytes
 
 
+TIMES_ROW = re.compile(r"(\d+)\s*,\s*(\d+)")
+
+
+def _clipped(text: str, limit: int = 40) -> str:
+    """A piece of an input as an error shows it: quoted, escaped, at most ``limit`` characters."""
+    return repr(text if len(text) <= limit else text[:limit - 3] + "...")
+
+
 def read_times_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Reads ``imu.bin.times.csv`` (``offset,t_ns``: host time at which that byte arrived).
+
+    UTF-8 text (a byte order mark is fine), blank lines ignored; both columns are non-negative
+    int64 integers. Times that go backwards are not refused here: :func:`parse_imu_bin` leaves
+    those rows out.
 
     Returns:
         Offsets and times, both int64, offsets strictly increasing.
 
     Raises:
-        ImuError: wrong header, non-integer values, fewer than two rows, or offsets that do not
-            increase.
+        ImuError: unreadable or not UTF-8 text, wrong header, a row that is not two integers (the
+            message names its line), fewer than two rows, or offsets that do not increase.
     """
-    lines = [line.strip() for line in path.read_text(encoding="utf-8-sig").splitlines()]
-    lines = [line for line in lines if line]
-    if not lines or lines[0].replace(" ", "") != "offset,t_ns":
-        found = lines[0] if lines else ""
-        raise ImuError(f"times file header must be 'offset,t_ns', got {found!r}")
     try:
-        table = np.array([[int(v) for v in line.split(",")] for line in lines[1:]], dtype=np.int64)
-    except ValueError as exc:
-        raise ImuError(f"times file has a row that is not two integers ({exc})") from None
-    if table.ndim != 2 or table.shape[1] != 2 or len(table) < 2:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise ImuError(f"times file cannot be read ({error.strerror or error})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise ImuError(f"times file is not text (byte 0x{raw[error.start]:02x} at offset {error.start} is not "
+                       "UTF-8); expected rows of 'offset,t_ns'") from None
+    lines = [(number, line.strip()) for number, line in
+             enumerate(text.replace("\r\n", "\n").replace("\r", "\n").split("\n"), start=1) if line.strip()]
+    if not lines:
+        raise ImuError("times file is empty; expected the header 'offset,t_ns' and rows")
+    if lines[0][1].replace(" ", "") != "offset,t_ns":
+        raise ImuError(f"times file header must be 'offset,t_ns', got {_clipped(lines[0][1])} (line {lines[0][0]})")
+    rows: list[tuple[int, int]] = []
+    numbers: list[int] = []
+    for number, line in lines[1:]:
+        match = TIMES_ROW.fullmatch(line)
+        if match is None:
+            raise ImuError(f"times file has a row that is not two integers 'offset,t_ns' (line {number}: "
+                           f"{_clipped(line)})")
+        row = (int(match[1]), int(match[2]))
+        if max(row) > INT64_MAX:
+            raise ImuError(f"times file has a value beyond int64 (line {number}: {_clipped(line)})")
+        rows.append(row)
+        numbers.append(number)
+    if len(rows) < 2:
         raise ImuError("times file needs at least two rows of 'offset,t_ns'")
+    table = np.array(rows, dtype=np.int64)
     offsets, t_ns = table[:, 0], table[:, 1]
     if np.any(np.diff(offsets) <= 0):
-        row = int(np.argmax(np.diff(offsets) <= 0)) + 3  # 1-based, after the header
-        raise ImuError(f"times file offsets do not increase (line {row})")
+        first = int(np.argmax(np.diff(offsets) <= 0)) + 1
+        raise ImuError(f"times file offsets do not increase (line {numbers[first]})")
     return offsets, t_ns
+
+
+def forward_rows(t_ns: np.ndarray) -> np.ndarray:
+    """Returns a mask of the rows to keep so that the times never go backwards: the longest
+    non-decreasing subsequence (the fewest rows left out).
+
+    Two swapped times lose one of the two; one time off into the past (or the future) loses only
+    itself; a clock stepped back loses the rows on the shorter side of the step.
+    """
+    t = np.asarray(t_ns, dtype=np.int64)
+    keep = np.ones(len(t), dtype=bool)
+    if len(t) < 2 or np.all(np.diff(t) >= 0):
+        return keep
+    tails: list[int] = []  # tails[k]: the smallest last time of a kept run of k + 1 rows ...
+    tail_rows: list[int] = []  # ... and its row
+    previous = np.full(len(t), -1, dtype=np.int64)
+    for row, value in enumerate(t.tolist()):
+        k = bisect_right(tails, value)
+        if k == len(tails):
+            tails.append(value)
+            tail_rows.append(row)
+        else:
+            tails[k], tail_rows[k] = value, row
+        previous[row] = tail_rows[k - 1] if k else -1
+    keep[:] = False
+    row = tail_rows[-1]
+    while row >= 0:
+        keep[row] = True
+        row = int(previous[row])
+    return keep
 
 
 def _resolve_overlaps(starts: np.ndarray) -> np.ndarray:
@@ -382,21 +456,32 @@ def _cycle_values(payload: np.ndarray, ptype: np.ndarray, cycle: np.ndarray,
     return values
 
 
+NO_ROWS = np.zeros(0, dtype=np.int64)
+
+
 def _cycle_times(
     starts: np.ndarray, payload: np.ndarray, ptype: np.ndarray, cycle: np.ndarray,
     offset_times: tuple[np.ndarray, np.ndarray] | None, start_time_ns: int | None,
     rate_hz: float | None,
-) -> tuple[np.ndarray, str, int]:
-    """Time of every cycle, the timing used (see ``parse_imu_bin``) and how many stamps were
-    dropped as outliers."""
+) -> tuple[np.ndarray, str, int, np.ndarray]:
+    """Time of every cycle, the timing used (see ``parse_imu_bin``), how many stamps were
+    dropped as outliers, and the byte offsets of the times.csv rows left out as going backwards."""
     n_cycles = int(cycle[-1]) + 1
     if offset_times is not None:
         offsets, times = (np.asarray(a, dtype=np.int64) for a in offset_times)
         if len(offsets) < 2 or len(offsets) != len(times) or np.any(np.diff(offsets) <= 0):
             raise ImuError("offset_times need two or more rows with increasing offsets")
         keep = ~jump_outliers(times)
+        dropped = int((~keep).sum())
+        backward = keep.copy()
+        keep[keep] = forward_rows(times[keep])
+        backward &= ~keep
+        if keep.sum() < 2:
+            raise ImuError("times.csv: fewer than two rows left once those whose time goes backwards or jumps "
+                           "far are left out")
         first_byte = starts[np.flatnonzero(np.diff(cycle, prepend=-1))]
-        return _interp_ns(first_byte, offsets[keep], times[keep]), "times.csv", int((~keep).sum())
+        return (_interp_ns(first_byte, offsets[keep], times[keep]), "times.csv", dropped,
+                offsets[backward])
     is_time = ptype == TIME
     chip_ns = _chip_time_ns(payload[is_time])
     valid = chip_ns >= 0
@@ -407,8 +492,8 @@ def _cycle_times(
         t_ns = _interp_ns(np.arange(n_cycles), chip_cycles, chip_ns)
         if start_time_ns is not None:
             t_ns += int(start_time_ns) - int(chip_ns[0])
-        return t_ns, "chip time", int(outliers.sum())
-    return _rate_times(n_cycles, start_time_ns, rate_hz), "rate", 0
+        return t_ns, "chip time", int(outliers.sum()), NO_ROWS
+    return _rate_times(n_cycles, start_time_ns, rate_hz), "rate", 0, NO_ROWS
 
 
 def parse_imu_bin(
@@ -421,7 +506,8 @@ def parse_imu_bin(
     """Parses raw WitMotion serial bytes (``imu.bin``) into one sample per update cycle.
 
     Timing, the first that applies: ``offset_times`` (from ``imu.bin.times.csv``, interpolated at
-    each cycle's first byte, extended linearly past its ends); 0x50 chip time (at least two
+    each cycle's first byte, extended linearly past its ends; rows whose time goes backwards are
+    left out, see :func:`forward_rows`, so that samples keep the order of their bytes); 0x50 chip time (at least two
     cycles carry a valid one; cycles whose time packet was lost are placed by cycle count between
     them), shifted so that the first time packet falls at ``start_time_ns`` (taken as UTC when
     it is None); else ``start_time_ns + k / rate_hz`` with k counting every cycle, so lost
@@ -449,15 +535,16 @@ def parse_imu_bin(
         raise ImuError(f"no IMU sample in {len(starts)} good packets (no value packet)")
     payload = np.lib.stride_tricks.sliding_window_view(buf, PACKET_SIZE)[starts, 2:10]
     values = _cycle_values(payload, ptype, cycle, n_cycles)
-    t_ns, timing, outliers = _cycle_times(starts, payload, ptype, cycle, offset_times, start_time_ns,
-                                          rate_hz)
+    t_ns, timing, outliers, backward = _cycle_times(starts, payload, ptype, cycle, offset_times,
+                                                    start_time_ns, rate_hz)
     frame = _frame(t_ns[has_value], {c: v[has_value] for c, v in values.items()},
                    int(has_value.sum()))
     return frame, ImuReport(
         kind="bin", samples=len(frame), timing=timing, packets=int(decoded.sum()),
         bad_checksum=bad_checksum, unknown_type=int((~decoded).sum()),
         skipped_bytes=len(buf) - PACKET_SIZE * len(starts) - bad_checksum,
-        partial_samples=_count_partial(ptype[decoded], cycle[decoded], has_value), outlier_stamps=outliers)
+        partial_samples=_count_partial(ptype[decoded], cycle[decoded], has_value), outlier_stamps=outliers,
+        backward_stamps=len(backward), first_backward=int(backward[0]) if len(backward) else None)
 
 
 # --------------------------------------------------------------------------------------------
@@ -486,6 +573,8 @@ HOST_CLOCK = ("t_ns", "t_s")
 SI_UNITS = {"m/s2", "m/s^2", "m/s²", "rad/s"}
 STAMP = (r"^(?:(?P<year>\d{4})[-/.](?P<month>\d{1,2})[-/.](?P<day>\d{1,2})[ T]+)?"
          r"(?P<hour>\d{1,2}):(?P<minute>\d{1,2}):(?P<second>\d{1,2})(?:[.:,](?P<frac>\d{1,9}))?$")
+CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]+")  # never in a text export (tabs and line ends aside)
+MAX_SHOWN_FIELDS = 8  # header fields an error names
 CORE_COLUMNS = (*LINEAR_ACCELERATION, *ANGULAR_VELOCITY, *ANGLES, *MAGNETIC, TEMPERATURE)
 
 
@@ -565,8 +654,14 @@ def _find_header(lines: list[str]) -> _Header:
         if set(columns) & {*LINEAR_ACCELERATION, *ANGULAR_VELOCITY, *ANGLES}:
             return _Header(number, sep, len(fields), columns, times)
     first = lines[0] if lines else ""
-    names = ", ".join(repr(f.strip()) for f in first.split(_separator(first)))
-    raise ImuError(f"unknown IMU text header: no acceleration, gyro or angle column in {names}")
+    control = sum(map(len, CONTROL.findall(first)))
+    if control:
+        raise ImuError(f"not a text export (binary data: {control} control characters in the first line of "
+                       f"{len(first)} characters)")
+    fields = first.split(_separator(first))
+    names = ", ".join(_clipped(f.strip(), 24) for f in fields[:MAX_SHOWN_FIELDS])
+    more = f" and {len(fields) - MAX_SHOWN_FIELDS} more" if len(fields) > MAX_SHOWN_FIELDS else ""
+    raise ImuError(f"unknown IMU text header: no acceleration, gyro or angle column in {names}{more}")
 
 
 def _table(lines: list[str], header: _Header) -> tuple[pd.DataFrame, int]:
@@ -598,6 +693,14 @@ def _numbers(text: pd.Series) -> tuple[np.ndarray, np.ndarray]:
     return values, np.isnan(values) & ~missing
 
 
+def _seconds_ns(seconds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ns, valid) from float seconds: NaN, infinite and beyond-int64 values are not valid."""
+    valid = np.abs(seconds) < 2.0**63 / 1e9  # False for NaN and inf
+    ns = np.rint(np.where(valid, seconds, 0) * 1e9)
+    valid &= np.abs(ns) < 2.0**63  # rounding at the limit
+    return np.where(valid, ns, 0).astype(np.int64), valid
+
+
 def _stamps_ns(text: pd.Series, start_time_ns: int | None) -> tuple[np.ndarray, np.ndarray]:
     """ns since the epoch (naive stamps are UTC) from time stamps, and where they parsed.
 
@@ -613,8 +716,7 @@ def _stamps_ns(text: pd.Series, start_time_ns: int | None) -> tuple[np.ndarray, 
     valid = parts["hour"].notna().to_numpy(copy=True)
     if not valid.any():
         seconds, _ = _numbers(text.str.replace(",", ".", regex=False))
-        valid = ~np.isnan(seconds)
-        return np.rint(np.nan_to_num(seconds) * 1e9).astype(np.int64), valid
+        return _seconds_ns(seconds)
     p = parts[valid]
     dated = p["year"].notna().to_numpy()
     day = pd.to_datetime(p[["year", "month", "day"]].astype(float), errors="coerce")
@@ -660,12 +762,13 @@ def _time_column(table: pd.DataFrame, header: _Header, start_time_ns: int | None
         text = table[index].str.strip()
         missing = text.isin(MISSING).to_numpy()
         if label == "t_ns":  # integers: float64 would round ns since the epoch
-            parsed = text.str.fullmatch(r"-?\d+").fillna(False).to_numpy(bool)
+            digits = text.str.extract(r"^-?0*(\d{1,19})$", expand=False)
+            # within int64: fewer than 19 digits, or 19 that compare as text like numbers
+            parsed = (digits.notna() & ((digits.str.len() < 19) | (digits <= str(INT64_MAX)))).to_numpy(bool)
             t_ns = text.where(parsed, "0").astype(np.int64).to_numpy()
         elif label == "t_s":
             seconds = pd.to_numeric(text.where(~missing), errors="coerce").to_numpy(float)
-            parsed = ~np.isnan(seconds)
-            t_ns = np.rint(np.nan_to_num(seconds) * 1e9).astype(np.int64)
+            t_ns, parsed = _seconds_ns(seconds)
         else:
             t_ns, parsed = _stamps_ns(text.where(~missing, ""), start_time_ns)
         if parsed.any():
@@ -691,7 +794,8 @@ def parse_imu_text(
     Timing: the chip time column (else a host time column) where the file has stamps, shifted so
     that the first falls at ``start_time_ns`` when given; else ``start_time_ns + k / rate_hz``
     with k counting readings. A reading whose stamp jumps far from both neighbours is dropped
-    (``outlier_stamps``).
+    (``outlier_stamps``); readings whose stamps go backwards are sorted by time (stable), and
+    counted (``backward_stamps``).
 
     Returns:
         The samples (``COLUMNS``) and the report.
@@ -732,7 +836,12 @@ def parse_imu_text(
         readings = readings[~jump_outliers(stamps[readings])]
         t_ns = stamps[readings]
         if start_time_ns is not None and timing not in HOST_CLOCK:
+            if float(t_ns.max()) - float(t_ns.min()) + int(start_time_ns) >= INT64_MAX:
+                raise ImuError(f"{timing} stamps span {(float(t_ns.max()) - float(t_ns.min())) / 1e9:.3g} s: from "
+                               "start_time_ns that ends beyond int64 ns")
             t_ns = t_ns - t_ns.min() + int(start_time_ns)
+    backward = np.flatnonzero(np.diff(t_ns) < 0)
     frame = _frame(t_ns, {c: v[readings] for c, v in values.items()}, len(readings))
     return frame, ImuReport(kind="text", samples=len(frame), timing=timing, rows=len(body), duplicate_rows=repeats,
-                            bad_rows=bad_rows, outlier_stamps=len(good) - repeats - len(readings))
+                            bad_rows=bad_rows, outlier_stamps=len(good) - repeats - len(readings),
+                            backward_stamps=len(backward))

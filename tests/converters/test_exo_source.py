@@ -15,8 +15,9 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
-from tactile_data.converters import exo
+from tactile_data.converters import exo, video
 from tactile_data.converters.trial import Trial, TrialError
+from tactile_data.discover import find_trials
 from tactile_data.episode import Episode
 from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord, mcap_path_of
 from tactile_data.synth.exo import synth_exo_session
@@ -207,3 +208,92 @@ def test_trial_json_types_decide_interrupted(trial):
     meta = (trial / "trial.json").read_text().rstrip().removesuffix("}")
     (trial / "trial.json").write_text(meta + ', "interrupted": "no"}')
     assert error_of(trial) == 'trial_000/trial.json: "interrupted" must be true or false, not "no"'
+
+
+def imu_written(mcap: Path) -> list[int]:
+    """The times of the /imu messages, in the order they are in the file."""
+    with mcap.open("rb") as f:
+        return [m.log_time for _, c, m in make_reader(f).iter_messages(log_time_order=False) if c.topic == "/imu"]
+
+
+GARBAGE = np.random.default_rng(7).integers(0, 256, 3000, dtype=np.uint8).tobytes()
+
+
+@pytest.mark.parametrize("data, problem", [
+    (GARBAGE, f"times file is not text (byte 0x{GARBAGE[0]:02x} at offset 0 is not UTF-8); expected rows of "
+              "'offset,t_ns'"),
+    (b"offset,t_ns\n0,1\n198,2\n330,", "times file has a row that is not two integers 'offset,t_ns' (line 4: '330,')"),
+    (b"offset,t_ns,x\n0,1,2\n", "times file header must be 'offset,t_ns', got 'offset,t_ns,x' (line 1)"),
+    (b"", "times file is empty; expected the header 'offset,t_ns' and rows"),
+])
+def test_garbage_imu_times_csv_is_one_line_naming_the_file(trial, data, problem):
+    (trial / "imu.bin.times.csv").write_bytes(data)
+    assert error_of(trial) == f"trial_000/imu.bin.times.csv: {problem}"
+
+
+@pytest.mark.parametrize("name", ["imu.txt", "imu.csv"])
+def test_garbage_imu_text_export_is_one_line_naming_the_file(trial, name):
+    for path in trial.glob("imu.bin*"):
+        path.unlink()
+    (trial / name).write_bytes(GARBAGE)
+    message = error_of(trial)
+    assert message.startswith(f"trial_000/{name}: not a text export (binary data: ") and "\n" not in message
+    (trial / name).write_text("Time,Foo,Bar\n1,2,3\n")
+    assert error_of(trial) == (f"trial_000/{name}: unknown IMU text header: no acceleration, gyro or angle column "
+                               "in 'Time', 'Foo', 'Bar'")
+    (trial / name).write_text("t_ns,AccX(g),AccY(g),AccZ(g)\nx,0,0,1\n2,0,0\n99999999999999999999999,0,0,1\n")
+    assert error_of(trial) == f"trial_000/{name}: no usable IMU row (3 rows, 3 bad)"
+
+
+def test_imu_times_going_backwards_are_a_repair_and_samples_stay_in_time_order(trial):
+    path = trial / "imu.bin.times.csv"
+    table = pd.read_csv(path)
+    _, before = convert(trial)
+    expected = imu_written(before)
+    table.loc[[3, 4], "t_ns"] = table.loc[[4, 3], "t_ns"].to_numpy()  # rows 3 and 4 swap their times
+    table.to_csv(path, index=False)
+    episode, mcap = convert(trial)
+    times = imu_written(mcap)
+    assert times == sorted(times) and len(times) == len(expected)
+    assert (f"imu.bin.times.csv: 1 rows' times go backwards (the first at offset {table.offset[3]}); left out, the "
+            "samples timed by the rows around them, in time order (repair)") in episode.report
+    moved = [k for k, (a, b) in enumerate(zip(times, expected)) if a != b]
+    assert moved and np.abs(np.array(times) - expected).max() < table.t_ns[5] - table.t_ns[2]
+
+
+def case_sensitive(folder: Path) -> bool:
+    probe = folder / "Case.Probe"
+    probe.touch()
+    try:
+        return not (folder / "case.probe").exists()
+    finally:
+        probe.unlink()
+
+
+@pytest.mark.parametrize("suffixes", [(".AVI", ".Avi"), (".Avi", ".MKV")])
+def test_video_suffixes_in_any_case(trial, suffixes):
+    for camera, suffix in enumerate(suffixes):
+        (trial / f"tactip_{camera}.avi").rename(trial / f"tactip_{camera}{suffix}")
+    assert exo.detect(trial)
+    assert [(t.source, t.problem) for t in find_trials(trial).trials] == [("exo", None)]
+    episode, mcap = convert(trial)
+    assert [len(frames_written(mcap, f"tactip_{k}")[0]) for k in (0, 1)] == [FRAMES, FRAMES]
+    assert "tactip_1: absent" not in episode.report
+
+
+def test_the_same_video_name_in_two_cases_is_two_files(trial):
+    if not case_sensitive(trial):
+        pytest.skip("a case-insensitive filesystem holds one of tactip_0.avi and tactip_0.AVI")
+    shutil.copy(trial / "tactip_0.avi", trial / "tactip_0.AVI")
+    assert error_of(trial) == "trial_000/tactip_0.AVI and trial_000/tactip_0.avi: two files for tactip_0 (keep one)"
+    (trial / "tactip_0.avi").unlink()
+    shutil.copy(trial / "tactip_0.AVI", trial / "tactip_0.mp4")
+    assert error_of(trial) == "trial_000/tactip_0.mp4 and trial_000/tactip_0.AVI: two files for tactip_0 (keep one)"
+
+
+def test_only_a_video_suffix_makes_a_camera_video(trial):
+    for name in ("tactip_0.avi.bak", "tactip_00.mp4", "xtactip_0.mov", "tactip_0.", "tactip_0.mp3", "tactip_0.MOV"):
+        (trial / name).write_bytes(b"")
+    assert video.video_names(trial, "tactip_0") == ["tactip_0.avi", "tactip_0.MOV"]
+    assert [video.is_video_name(n, "tactip_1") for n in ("tactip_1.mKv", "tactip_1.Mp4", "tactip_1.frames.csv")] == [
+        True, True, False]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from tactile_data.converters.witmotion import (
     COLUMNS,
     ImuError,
     encode_imu_bin,
+    forward_rows,
     parse_imu_bin,
     parse_imu_text,
     read_times_csv,
@@ -313,6 +315,92 @@ def test_bad_times_csv(tmp_path: Path, text: str) -> None:
     path.write_text(text)
     with pytest.raises(ImuError, match="times file"):
         read_times_csv(path)
+
+
+@pytest.mark.parametrize("data, message", [
+    (b"", "times file is empty"),
+    (b"\xb4\x00\x9f garbage", "times file is not text (byte 0xb4 at offset 0 is not UTF-8)"),
+    (b"offset,t_ns\n0,1\n\xff\xfe\n", "times file is not text (byte 0xff at offset 16 is not UTF-8)"),
+    (b"offset,t_ns\n0,1\n\n5,2,7\n", "times file has a row that is not two integers 'offset,t_ns' (line 4: '5,2,7')"),
+    (b"offset,t_ns\n0,1\n5,\x00\n", "times file has a row that is not two integers 'offset,t_ns' (line 3: '5,\\x00')"),
+    (b"offset,t_ns\n0,1\n5,-2\n", "(line 3: '5,-2')"),
+    (b"offset,t_ns\n0,1\n5,1_000\n", "(line 3: '5,1_000')"),
+    (b"offset,t_ns\n0,1\n5,99999999999999999999\n", "times file has a value beyond int64 (line 3:"),
+    (b"offset,t_ns\r\n0,1\r\n\r\n0,2\r\n", "times file offsets do not increase (line 4)"),
+    (b"\x00\x01" + bytes(range(32, 127)) * 40, "times file header must be 'offset,t_ns', got '\\x00\\x01"),
+])
+def test_garbage_times_csv_is_one_line_naming_the_problem(tmp_path: Path, data: bytes, message: str) -> None:
+    path = tmp_path / "imu.bin.times.csv"
+    path.write_bytes(data)
+    with pytest.raises(ImuError) as error:
+        read_times_csv(path)
+    assert message in str(error.value) and "\n" not in str(error.value) and len(str(error.value)) < 200
+
+
+def test_random_bytes_as_times_csv_are_an_imu_error(tmp_path: Path) -> None:
+    path = tmp_path / "imu.bin.times.csv"
+    rng = np.random.default_rng(3)
+    for size in (1, 11, 3000):
+        path.write_bytes(rng.integers(0, 256, size, dtype=np.uint8).tobytes())
+        with pytest.raises(ImuError, match="^times file "):
+            read_times_csv(path)
+
+
+def test_times_csv_blank_lines_and_a_byte_order_mark_are_fine(tmp_path: Path) -> None:
+    path = tmp_path / "imu.bin.times.csv"
+    path.write_bytes("\ufeffoffset, t_ns\r\n\r\n0,10\r\n 66 , 20 \r\n".encode())
+    offsets, t_ns = read_times_csv(path)
+    assert list(offsets) == [0, 66] and list(t_ns) == [10, 20] and t_ns.dtype == np.int64
+
+
+def test_forward_rows_leaves_out_the_fewest_rows() -> None:
+    def kept(times):
+        return list(np.flatnonzero(forward_rows(np.array(times, dtype=np.int64))))
+    assert kept([0, 1, 1, 2]) == [0, 1, 2, 3]  # equal times do not go backwards
+    assert kept([0, 1, 3, 2, 4]) == [0, 1, 3, 4]  # swapped: one of the two goes
+    assert kept([0, 1, 9, 3, 4, 5]) == [0, 1, 3, 4, 5]  # one time off into the future
+    assert kept([0, 1, 2, -5, 4, 5]) == [0, 1, 2, 4, 5]  # ... or into the past
+    # the clock stepped back: the rows on the shorter side of the step go
+    assert kept([0, 10, 20, 30, 5, 6, 7, 8, 9, 40]) == [0, 4, 5, 6, 7, 8, 9]
+    assert kept([]) == [] and kept([5]) == [0]
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        times = rng.integers(0, 20, rng.integers(2, 30))
+        mask = forward_rows(times)
+        assert np.all(np.diff(times[mask]) >= 0)
+        # no longer non-decreasing subsequence exists (quadratic reference)
+        best = [1] * len(times)
+        for i in range(len(times)):
+            best[i] = 1 + max([best[j] for j in range(i) if times[j] <= times[i]], default=0)
+        assert mask.sum() == max(best)
+
+
+def test_times_csv_going_backwards_leaves_rows_out_and_keeps_byte_order(tmp_path: Path) -> None:
+    samples = synthetic_samples(20)
+    data, offsets = encode_imu_bin(samples, chip_time=False)
+    times = samples.t_ns.to_numpy().copy()
+    times[[3, 4]] = times[[4, 3]]  # the recorder logged rows 3 and 4 with each other's time
+    path = tmp_path / "imu.bin.times.csv"
+    path.write_text("offset,t_ns\n" + "".join(f"{o},{t}\n" for o, t in zip(offsets, times)))
+    out, report = parse_imu_bin(data, offset_times=read_times_csv(path))
+    assert (report.backward_stamps, report.first_backward) == (1, offsets[3])
+    assert out["t_ns"].is_monotonic_increasing
+    assert_values_close(out, samples)  # samples in the order of their bytes
+    # row 3 left out (row 4 keeps row 3's time): cycle 3 placed between rows 2 and 4, half a period early,
+    # cycle 4 a period early, every other time exact
+    error = out["t_ns"] - samples["t_ns"]
+    assert list(error[3:5]) == [-PERIOD_NS // 2, -PERIOD_NS] and not error.drop(index=[3, 4]).any()
+    assert report.summary() == ("100 packets, 0 bad checksum, 0 bytes skipped, 0 of unknown type, 20 samples "
+                                "(0 partial), timed by times.csv")
+    times = samples.t_ns.to_numpy().copy()
+    times[10:] -= 5 * PERIOD_NS  # the host clock stepped back 50 ms at row 10 (back to row 5's time)
+    out, report = parse_imu_bin(data, offset_times=(offsets, times))
+    assert (report.backward_stamps, report.first_backward) == (4, offsets[6])  # rows 6 to 9 left out
+    assert list(out["t_ns"][5:11] - T0) == [50_000_000] * 6
+    assert out["t_ns"].is_monotonic_increasing
+    assert_values_close(out, samples)
+    with pytest.raises(ImuError, match="fewer than two rows"):
+        parse_imu_bin(data, offset_times=(offsets[:2], times[:2][::-1]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -639,3 +727,73 @@ def test_text_rows_with_outlying_stamps_are_dropped(tmp_path):
     assert list(df["t_ns"]) == list(np.delete(t, 2))
     assert list(df["linear_acceleration_z"] / G) == [0, 1, 3, 4, 5]
     assert (report.samples, report.outlier_stamps, report.duplicate_rows) == (5, 1, 0)
+
+
+def test_text_stamps_going_backwards_are_sorted_and_counted(tmp_path):
+    t = 1_700_000_000_000_000_000 + np.arange(6) * 10_000_000
+    t[[2, 3]] = t[[3, 2]]
+    path = tmp_path / "imu.csv"
+    path.write_text("t_ns,AccX(g),AccY(g),AccZ(g)\n" + "".join(f"{ti},0,0,{k}\n" for k, ti in enumerate(t)))
+    df, report = parse_imu_text(path)
+    assert list(df["t_ns"]) == sorted(t) and list(df["linear_acceleration_z"] / G) == [0, 1, 3, 2, 4, 5]
+    assert report.backward_stamps == 1 and report.samples == 6
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_bytes_as_a_text_export(tmp_path, seed):
+    data = np.random.default_rng(seed).integers(0, 256, 3000, dtype=np.uint8).tobytes()
+    with pytest.raises(ImuError) as error:
+        parse_imu_text(write_bytes(tmp_path, data), start_time_ns=T0, rate_hz=RATE_HZ)
+    message = str(error.value)
+    assert message.startswith("not a text export (binary data: ") and "\n" not in message and len(message) < 200
+
+
+def write_bytes(tmp_path: Path, data: bytes) -> Path:
+    path = tmp_path / "imu.txt"
+    path.write_bytes(data)
+    return path
+
+
+def test_a_long_unknown_header_is_shown_clipped(tmp_path):
+    header = "\t".join(f"Column number {k} of a very wide table" for k in range(40))
+    with pytest.raises(ImuError) as error:
+        parse_imu_text(write(tmp_path, header + "\n1\t2\n"))
+    message = str(error.value)
+    assert message.startswith("unknown IMU text header: no acceleration, gyro or angle column in "
+                              "'Column number 0 of a ...', ") and message.endswith(" and 32 more")
+    assert len(message) < 400
+
+
+@pytest.mark.parametrize("column, value", [("t_ns", "99999999999999999999999"), ("t_ns", "-9223372036854775809"),
+                                           ("t_s", "1e30"), ("t_s", "inf"), ("Chip Time(s)", "1e300")])
+def test_text_stamps_beyond_int64_are_bad_rows(tmp_path, column, value):
+    good = ["1,0,0,1", "2,0,0,1"] if column == "t_ns" else ["0.001,0,0,1", "0.002,0,0,1"]
+    path = write(tmp_path, f"{column},AccX(g),AccY(g),AccZ(g)\n{good[0]}\n{value},0,0,1\n{good[1]}\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy cast warning
+        df, report = parse_imu_text(path, start_time_ns=0)
+    assert (report.samples, report.bad_rows) == (2, 1)
+
+
+@pytest.mark.parametrize("name", sorted(REAL_FILES))
+def test_truncated_or_damaged_real_recordings_parse_or_raise_imu_error(tmp_path, name):
+    data = real_file(name).read_bytes()
+    rng = np.random.default_rng(len(name))
+    for cut in (0, 1, 40, len(data) // 3, len(data) - 7):
+        damaged = bytearray(data[:cut])
+        for at in rng.integers(0, max(cut, 1), min(cut, 20)):
+            damaged[at] = int(rng.integers(0, 256))
+        try:
+            df, report = parse_imu_text(write_bytes(tmp_path, bytes(damaged)), start_time_ns=T0, rate_hz=RATE_HZ)
+        except ImuError as error:
+            assert "\n" not in str(error) and len(str(error)) < 400
+            continue
+        assert df["t_ns"].is_monotonic_increasing and report.samples == len(df)
+
+
+def test_text_stamps_too_far_apart_for_start_time_ns(tmp_path):
+    path = write(tmp_path, "time,ax,ay,az\n0.0,0,0,1\n9.2e9,0,0,1\n")
+    with pytest.raises(ImuError, match="beyond int64 ns"):
+        parse_imu_text(path, start_time_ns=2**62)
+    with pytest.raises(ImuError, match="beyond int64 ns"):
+        parse_imu_text(write(tmp_path, "ax,ay,az\n0,0,1\n0,0,2\n"), start_time_ns=2**63 - 2, rate_hz=1e-3)
