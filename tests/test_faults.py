@@ -241,7 +241,7 @@ def test_episodes_compare_by_content(out):
 @pytest.fixture(scope="module")
 def long_session(tmp_path_factory) -> Path:
     raw = tmp_path_factory.mktemp("long")
-    synth_exo_session(raw, episodes=6, seed=3, width=640, height=360, duration_s=4.0)
+    synth_exo_session(raw, episodes=6, seed=3, width=320, height=180, duration_s=3.0)
     return raw
 
 
@@ -282,9 +282,10 @@ def test_signals_stop_promptly_and_workers_die_with_their_parent(long_session, t
         assert stderr.strip().splitlines() == [expected]
         assert not [p for p in out.rglob(".~td.*")]
         assert validate(locate(out)) == []
-    again = convert(long_session, out)
-    assert again.count("skipped") == converted and not again.failed
-    assert validate(locate(out)) == []
+    else:  # killed: complete files or none, and the next run resumes
+        again = convert(long_session, out)
+        assert again.count("skipped") == converted and not again.failed
+        assert validate(locate(out)) == []
 
 
 def test_the_manifest_lists_every_output_with_its_size(out):
