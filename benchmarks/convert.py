@@ -55,13 +55,15 @@ def best_of(repeats: int, fn, *args) -> float:  # noqa: ANN001 - a tiny helper
     return min(fn(*args) for _ in range(repeats))
 
 
+# VmHWM, not ru_maxrss: Linux carries ru_maxrss over from the forking parent across exec.
 PEAK_SCRIPT = """
-import json, resource, sys
+import json, sys
 from pathlib import Path
 from tactile_data.convert import convert
 summary = convert(Path(sys.argv[1]), Path(sys.argv[2]), overwrite=True)
 assert not summary.failed, summary.failed[0].error
-print(json.dumps({"max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+kib = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print(json.dumps({"max_rss_mib": kib / 1024}))
 """
 
 
