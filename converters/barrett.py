@@ -9,62 +9,36 @@ them), or ``barrett.csv`` (read first when both are there). Finger i's strain is
 
 The label is trial.json's (or labels.csv's); else it is computed with the grasp assessment
 value q (:mod:`tactile_data.assessment`): q at the moment the closing stopped (``q_closed``)
-and at the end of the recording, after the lift-and-swing (``q_final``); stable when
-``q_final`` > threshold. Both go into ``meta`` with the parameters used.
+and at the end of the recording, after the lift-and-swing (``q_final``); stable when q is above
+the threshold at both moments (Guo et al.: *still* above it after the check). Where no closing
+is found (``q_closed`` is ``None``), q_final alone decides and the report says so. Both go into
+``meta`` with the parameters used. trial.json's ``grasp`` gets its rotation class
+(:func:`angle_class`: 18 classes of 10°, modulo 180°).
 
 Phases: the aperture is minus the mean flexion of the finger joints, the contact signal the
 summed taxel pressure; there is no IMU, so the lift starts when the summed strain leaves its
 level of the hold (the object's weight passing to the fingers), else when the closing has
-stopped plus :data:`tactile_data.phases.SETTLE_S`. Manual ``phases.json`` wins. The helpers for hand
-streams (pads, joints, phases) are in :mod:`tactile_data.converters.hands`.
+stopped plus :data:`tactile_data.phases.SETTLE_S`. Manual ``phases.json`` wins. What the hands
+share (detection, reading, streams, phases) is :class:`tactile_data.converters.hands.HandSource`.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from tactile_data.assessment import AssessmentParams, grasp_quality
-from tactile_data.converters.bags import (
-    JOINT_STATE,
-    TopicMessages,
-    bag_name,
-    find_bag,
-    joint_frame,
-    read_topics,
-    topics_for,
-)
-from tactile_data.converters.hands import (
-    HANDS,
-    POSITION_PREFIX,
-    HandRecording,
-    PadSeries,
-    episode_signals,
-    hand_of,
-    ignored_bag_note,
-    joint_rows,
-    listing,
-    numeric_columns,
-    recording_signals,
-    taxel_frame,
-    time_order,
-)
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, read_csv, read_times, set_phases
+from tactile_data.converters.bags import TopicMessages
+from tactile_data.converters.hands import HandRecording, HandSource, PadColumns, PadSeries, TableLayout, listing
+from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, TrialError
 from tactile_data.episode import Episode
-from tactile_data.formats.episode_writer import EpisodeWriter
-from tactile_data.frames import DEFAULT_SIZE
-from tactile_data.phases import Signals, closed_at
 
-__all__ = ["SOURCE", "angle_class", "closed_at", "convert_trial", "detect", "phase_signals"]
+__all__ = ["BARRETT", "Barrett", "angle_class", "assess", "finger_load", "flexion_joints", "strain_series"]
 
-SOURCE = "barrett"
-CSV_NAME = HANDS[SOURCE].csv
-TACTILE_ARRAY = HANDS[SOURCE].taxel_type
-DEFAULT_TOPICS = {"taxels": HANDS[SOURCE].taxel_topic, "joints": "/joint_states"}
 FINGERS = ("finger1", "finger2", "finger3")
 PALM = "palm"
 ROWS, COLS = 3, 8
@@ -73,17 +47,81 @@ STRAIN_JOINTS = tuple(f"bh_j{i}2_joint" for i in range(1, len(FINGERS) + 1))  # 
 SPREAD_JOINTS = ("bh_j11_joint", "bh_j21_joint")
 STRAIN_PREFIX = "strain_"
 ANGLE_CLASS_DEG = 10.0  # the THU grasp rotation classes: 10° wide, centred on multiples of 10°
-ANGLE_CLASSES = 36
+ANGLE_CLASSES = 18  # 0°, 10°, ..., 170°: a grasp turned by 180° is the same grasp
 
 
-def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is a Barrett trial: ``barrett.csv``, or a bag with a TactileArray
-    topic (:func:`~tactile_data.converters.hands.hand_of`).
+class Barrett(HandSource[AssessmentParams]):
+    """The Barrett hand as a trial source; its setup is the grasp assessment's parameters."""
 
-    Raises:
-        TrialError: The bag cannot be read, or fits neither hand.
-    """
-    return hand_of(trial_dir) == SOURCE
+    SOURCE = "barrett"
+    EXPECTS = "a bag with /bhand_node/tact_array or barrett.csv"
+    SYNTH = SynthSpec(storages=("ros1", "ros2", "mcap", "csv"))
+    CSV_NAME = "barrett.csv"
+    TAXEL_TYPE = "bhand_controller/msg/TactileArray"
+    DEFAULT_TOPICS = {"taxels": "/bhand_node/tact_array", "joints": "/joint_states"}
+
+    def setup(self, trial: Trial, options: ConvertOptions | None) -> AssessmentParams:
+        return assessment_params(trial, options)
+
+    def bag_pads(self, rel: str, taxels: TopicMessages, setup: AssessmentParams) -> tuple[list[PadSeries], list[str]]:
+        """The three fingers and, where recorded, the palm.
+
+        Raises:
+            TrialError: Messages with another cell count, or NaN values.
+        """
+        pads = [PadSeries(name, ROWS, COLS, _cells(rel, name, taxels)) for name in FINGERS]
+        if not any(g.message.palm.shape[1] for g in taxels.groups):
+            return pads, ["taxels: no palm cells recorded"]
+        return [*pads, PadSeries(PALM, ROWS, COLS, _cells(rel, PALM, taxels))], []
+
+    def table_layout(self, rel: str, columns: Sequence[str], setup: AssessmentParams) -> TableLayout:
+        """``finger<k>_0..23``, optional ``palm_0..23``, and ``strain_0..2`` (the efforts of
+        bh_j12, bh_j22 and bh_j32).
+
+        Raises:
+            TrialError: Missing columns.
+        """
+        names = [*FINGERS, *([PALM] if any(c.startswith(f"{PALM}_") for c in columns) else [])]
+        pads = [PadColumns(name, ROWS, COLS, {f"{name}_{c}": c for c in range(CELLS)}) for name in names]
+        efforts = {joint: f"{STRAIN_PREFIX}{k}" for k, joint in enumerate(STRAIN_JOINTS)}
+        have = set(columns)
+        missing = [c for c in [*(c for pad in pads for c in pad.cells), *efforts.values()] if c not in have]
+        if missing:
+            raise TrialError(f"{rel}: missing columns {listing(missing)}")
+        return TableLayout(pads, efforts)
+
+    def flexion(self, joints: pd.DataFrame) -> list[str]:
+        return flexion_joints(joints)
+
+    def load(self, joints: pd.DataFrame) -> tuple[np.ndarray, np.ndarray] | None:
+        return finger_load(joints)
+
+    def finish(self, trial: Trial, episode: Episode, recording: HandRecording, setup: AssessmentParams) -> None:
+        """q at the closing and at the end, the label from both where none is given, and the grasp
+        with its rotation class.
+
+        Raises:
+            TrialError: ``grasp.angle_deg`` is not a number.
+        """
+        params, closed_ns = setup, episode.meta["closed_ns"]
+        strain = strain_series(recording.joints)
+        q_closed = None if strain is None or closed_ns is None else assess(recording, strain, closed_ns, params)
+        q_final = None if strain is None else assess(recording, strain, None, params)
+        episode.meta.update(q_closed=q_closed, q_final=q_final, assessment=params.used(len(FINGERS)))
+        if (grasp := grasp_meta(trial)) is not None:
+            episode.meta["grasp"] = grasp
+        if q_final is None:
+            episode.report.append(f"assessment: no strain reading ({', '.join(STRAIN_JOINTS)} effort); no q")
+            return
+        verdict = "stable" if params.stable_grasp(q_closed, q_final) else "unstable"
+        closed = "none (no closing found: q_final alone decides)" if q_closed is None else f"{q_closed:.3f}"
+        given = "" if episode.label is None else f"; label {episode.label} as given"
+        episode.report.append(f"assessment: q_closed {closed}, q_final {q_final:.3f} (threshold {params.threshold}): "
+                              f"{verdict}{given}")
+        episode.label = episode.label or verdict
+
+
+BARRETT = Barrett()
 
 
 def _cells(rel: str, pad: str, data: TopicMessages) -> np.ndarray:
@@ -109,58 +147,6 @@ def _cells(rel: str, pad: str, data: TopicMessages) -> np.ndarray:
         raise TrialError(f"{rel}: {pad} has {int(nan.sum())} NaN values in {int(nan.any(axis=1).sum())} of "
                          f"{n} messages")
     return values
-
-
-def read_bag(trial: Trial, options: ConvertOptions | None) -> HandRecording:
-    """Reads a Barrett bag: the tactile array and the joint states.
-
-    Raises:
-        TrialError: See :func:`tactile_data.converters.bags.read_topics`; or wrong cell counts,
-            NaN taxel values.
-    """
-    paths = find_bag(trial.path)
-    topics = topics_for(trial, DEFAULT_TOPICS, options)
-    found, notes = read_topics(trial, paths, {topics["taxels"]: TACTILE_ARRAY, topics["joints"]: JOINT_STATE})
-    rel = bag_name(trial, paths)
-    tactile = found[topics["taxels"]]
-    pads = [PadSeries(name, ROWS, COLS, _cells(rel, name, tactile)) for name in FINGERS]
-    if any(g.message.palm.shape[1] for g in tactile.groups):
-        pads.append(PadSeries(PALM, ROWS, COLS, _cells(rel, PALM, tactile)))
-    else:
-        notes.append("taxels: no palm cells recorded")
-    return HandRecording(tactile.t_ns, pads, joint_frame(found[topics["joints"]]), notes)
-
-
-def read_barrett_csv(trial: Trial) -> HandRecording:
-    """Reads ``barrett.csv``: ``t_ns`` (or ``t_s``), ``finger<k>_0..23``, optional ``palm_0..23``,
-    ``strain_0..2`` and optional ``pos_<joint>`` columns (radians).
-
-    Raises:
-        TrialError: Missing columns, values that are not numbers, no samples.
-    """
-    rel = trial.rel(CSV_NAME)
-    raw = read_csv(trial.path / CSV_NAME, rel)
-    if raw is None or raw.empty:
-        raise TrialError(f"{rel}: holds no samples")
-    pad_names = [*FINGERS, *([PALM] if any(str(c).startswith(f"{PALM}_") for c in raw.columns) else [])]
-    cells = [f"{pad}_{c}" for pad in pad_names for c in range(CELLS)]
-    strain = [f"{STRAIN_PREFIX}{i}" for i in range(len(FINGERS))]
-    missing = [c for c in [*cells, *strain] if c not in raw]
-    if missing:
-        raise TrialError(f"{rel}: missing columns {listing(missing)}")
-    positions = [c for c in raw.columns if str(c).startswith(POSITION_PREFIX)]
-    t, values, notes = time_order(read_times(raw, rel), numeric_columns(raw, [*cells, *strain, *positions], rel),
-                                  CSV_NAME)
-    taxels, strains, pos = np.split(values, [len(cells), len(cells) + len(strain)], axis=1)
-    pads = [PadSeries(name, ROWS, COLS, taxels[:, k * CELLS:(k + 1) * CELLS].astype(np.float32))
-            for k, name in enumerate(pad_names)]
-    absent = np.full(len(t), np.nan)
-    joints = {c[len(POSITION_PREFIX):]: (pos[:, k], absent) for k, c in enumerate(positions)}
-    for k, joint in enumerate(STRAIN_JOINTS):
-        joints[joint] = (joints[joint][0] if joint in joints else absent, strains[:, k])
-    if not positions:
-        notes.append(f"{CSV_NAME}: no pos_ columns; phases from the taxels alone")
-    return HandRecording(t, pads, joint_rows(t, dict(sorted(joints.items()))), notes)
 
 
 def flexion_joints(joints: pd.DataFrame) -> list[str]:
@@ -204,7 +190,8 @@ def assess(recording: HandRecording, strain: list[tuple[np.ndarray, np.ndarray]]
 
 
 def angle_class(angle_deg: float) -> int:
-    """The rotation class of a grasp: class k holds angles in [10k − 5°, 10k + 5°), modulo 36."""
+    """The rotation class of a grasp (Guo et al.): class k holds the angles in [10k − 5°, 10k + 5°)
+    modulo 180° (a grasp turned by 180° is the same grasp), k = 0 … 17 for 0°, 10°, …, 170°."""
     return int(math.floor(angle_deg / ANGLE_CLASS_DEG + 0.5)) % ANGLE_CLASSES
 
 
@@ -233,47 +220,3 @@ def assessment_params(trial: Trial, options: ConvertOptions | None) -> Assessmen
         return AssessmentParams.from_overrides(options.assessment if options is not None else {})
     except ValueError as error:
         raise TrialError(f"{trial.episode_id}: {error}") from None
-
-
-def phase_signals(episode: Episode) -> Signals:
-    """The signals that segment a Barrett episode's phases (``tactile-data annotate``)."""
-    return episode_signals(episode, flexion_joints, finger_load)
-
-
-def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SIZE,
-                  options: ConvertOptions | None = None) -> Episode:
-    """Converts one Barrett trial into ``writer``; returns the episode (streams not attached).
-
-    ``size`` is part of every source's signature (the Barrett hand has no frames).
-
-    Raises:
-        TrialError: A missing topic or column, wrong cell counts, NaN values, bad options.
-    """
-    params = assessment_params(trial, options)
-    recording = read_barrett_csv(trial) if (trial.path / CSV_NAME).is_file() else read_bag(trial, options)
-    recording.notes.extend(ignored_bag_note(trial, CSV_NAME))
-    writer.add_stream("taxels", taxel_frame(recording.t_ns, recording.pads))
-    writer.add_stream("joints", recording.joints)
-    signals = recording_signals(writer, recording, flexion_joints, finger_load)
-    closed_ns = closed_at(signals)
-    strain = strain_series(recording.joints)
-    q_closed = None if strain is None or closed_ns is None else assess(recording, strain, closed_ns, params)
-    q_final = None if strain is None else assess(recording, strain, None, params)
-    meta: dict[str, Any] = {**trial.meta, "q_closed": q_closed, "q_final": q_final, "closed_ns": closed_ns,
-                            "assessment": params.used(len(FINGERS))}
-    if (grasp := grasp_meta(trial)) is not None:
-        meta["grasp"] = grasp
-    label = trial.label
-    report = list(recording.notes)
-    if q_final is None:
-        report.append(f"assessment: no strain reading ({', '.join(STRAIN_JOINTS)} effort); no q")
-    else:
-        verdict = "stable" if params.stable(q_final) else "unstable"
-        closed = "none" if q_closed is None else f"{q_closed:.3f}"
-        report.append(f"assessment: q_closed {closed}, q_final {q_final:.3f} (threshold {params.threshold}): "
-                      f"{verdict}" + ("" if label is None else f"; label {label} as given"))
-        label = label or verdict
-    episode = Episode(episode_id=trial.episode_id, source=SOURCE, object=trial.object, label=label, meta=meta,
-                      report=report)
-    set_phases(episode, trial, signals)
-    return episode

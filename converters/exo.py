@@ -11,7 +11,8 @@ reported, and a frame whose logged time jumps far from both neighbours is droppe
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -260,6 +261,7 @@ class Camera:
         except VideoError as error:
             raise TrialError(f"{self.rel}: {error}") from None
         self.log = read_frame_log(trial, self.stream)
+        self._decoder: Generator[FrameRecord, None, None] | None = None
         self.decoded = 0
         self.untimed = 0
         self.dropped = 0
@@ -277,23 +279,29 @@ class Camera:
     def frames(self, start_ns: int, size: int) -> Iterator[FrameRecord]:
         """Yields the frames that decode in time order, timed by the frame log or by
         ``start_ns + i / fps``."""
-        records = self._decode(start_ns, size)
+        self._decoder = records = self._decode(start_ns, size)
         return records if self.log is None else in_time_order(records, self.log.order)
 
-    def _decode(self, start_ns: int, size: int) -> Iterator[FrameRecord]:
+    def close(self) -> None:
+        """Stops decoding (and the video's encoder thread, if it has one) where it is."""
+        if self._decoder is not None:
+            self._decoder.close()
+
+    def _decode(self, start_ns: int, size: int) -> Generator[FrameRecord, None, None]:
         """Yields the frames that decode and have a time, by frame number; counts the others."""
         log = self.log
-        for i, frame in enumerate(iter_frames(self.info, size=size)):
-            if frame is None:
-                self.corrupt += 1
-            elif log is not None and i >= len(log.t_ns):
-                self.untimed += 1  # more frames than the log lists: counted, checked at the end
-            elif log is not None and log.outlier[i]:
-                self.dropped += 1  # its time is an outlier: reported with the log
-            else:
-                self.decoded += 1
-                t = int(log.t_ns[i]) if log is not None else start_ns + round(i * 1e9 / self.fps)
-                yield FrameRecord(self.stream, i, t, frame[0], frame[1])
+        with closing(iter_frames(self.info, size=size)) as frames:
+            for i, frame in enumerate(frames):
+                if frame is None:
+                    self.corrupt += 1
+                elif log is not None and i >= len(log.t_ns):
+                    self.untimed += 1  # more frames than the log lists: counted, checked at the end
+                elif log is not None and log.outlier[i]:
+                    self.dropped += 1  # its time is an outlier: reported with the log
+                else:
+                    self.decoded += 1
+                    t = int(log.t_ns[i]) if log is not None else start_ns + round(i * 1e9 / self.fps)
+                    yield FrameRecord(self.stream, i, t, frame[0], frame[1])
 
     def check(self) -> list[str]:
         """Compares decoded frames with the frame log and container; returns report lines.
@@ -364,10 +372,14 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
         if df is not None and len(df):
             writer.add_stream(stream, df)
     change = FrameChange()
-    for frame in heapq.merge(*(c.frames(start_ns, size) for c in cameras), key=lambda f: f.t_ns):
-        writer.add_frame(frame)
-        if frame.stream == "tactip_0":
-            change.add(frame.t_ns, frame.pixels)
+    try:
+        for frame in heapq.merge(*(c.frames(start_ns, size) for c in cameras), key=lambda f: f.t_ns):
+            writer.add_frame(frame)
+            if frame.stream == "tactip_0":
+                change.add(frame.t_ns, frame.pixels)
+    finally:  # a failure or an interruption stops every video at once, encoder threads included
+        for camera in cameras:
+            camera.close()
     for camera in cameras:
         report += camera.check()
 

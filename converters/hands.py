@@ -1,50 +1,59 @@
-"""What the Barrett and Robotiq hand sources share: telling them apart, pads and joints as
-streams, and phases.
+"""The robot-hand sources (Barrett, Robotiq): one base, :class:`HandSource`, that finds a hand's
+trials, reads its bag or CSV table into pads and joints, writes the streams and sets the phases;
+each hand's module says what the hand is and does what differs.
 
-A trial's hand is told by its files (:data:`HANDS`); a bag that fits neither hand is an error
-that says what it holds and what each hand expects. A hand's aperture is minus the mean position
-of its flexion joints, its contact signal the summed taxels; ``phases.json`` wins over
-segmentation.
+A hand's trial holds its CSV table, or a bag with a topic of its taxel message type (told by the
+bag's connection list, no message read), and the files the hand needs beside it (Robotiq's
+pads.json). Its aperture is minus the mean position of its flexion joints, its contact signal
+the summed taxels; ``phases.json`` wins over segmentation
+(:func:`~tactile_data.converters.trial.set_phases`).
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, Generic, NamedTuple, TypeVar
 
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import bag_name, bag_types, find_bag
-from tactile_data.converters.trial import Trial, TrialError, time_outliers
+from tactile_data.converters.bags import (
+    JOINT_STATE,
+    TopicMessages,
+    bag_name,
+    bag_types,
+    find_bag,
+    joint_frame,
+    read_topics,
+    topics_for,
+)
+from tactile_data.converters.trial import (
+    ConvertOptions,
+    SynthSpec,
+    Trial,
+    TrialError,
+    Unclaimed,
+    read_csv,
+    read_times,
+    set_phases,
+    time_outliers,
+)
 from tactile_data.episode import REPAIR, Episode
 from tactile_data.formats.episode_writer import EpisodeWriter
-from tactile_data.phases import Signals
+from tactile_data.frames import DEFAULT_SIZE
+from tactile_data.phases import Signals, closed_at
 
-PADS_NAME = "pads.json"  # the pad layouts of a Robotiq trial (its mark among hand trials)
+__all__ = ["POSITION_PREFIX", "HandRecording", "HandSource", "PadColumns", "PadSeries", "TableLayout", "listing"]
+
 POSITION_PREFIX = "pos_"
 LISTED = 6  # column names an error lists before "and N more"
 TAXEL_COLUMNS = ["t_ns", "pad", "rows", "cols", "values"]
 JOINT_COLUMNS = ["t_ns", "joint", "position", "velocity", "effort"]
 Flexion = Callable[[pd.DataFrame], list[str]]  # a hand's closing joints among those of a joints stream
 Load = Callable[[pd.DataFrame], tuple[np.ndarray, np.ndarray] | None]  # a hand's finger load from its joints
-
-
-class HandMarks(NamedTuple):
-    """What marks a hand's trial: its CSV table, or a bag with its taxel type (on any topic;
-    ``taxel_topic`` is the default), with pads.json where ``needs_pads``."""
-
-    csv: str
-    taxel_type: str
-    taxel_topic: str
-    needs_pads: bool
-
-
-HANDS = {  # in the order detection tries them (CONTRACT §3)
-    "barrett": HandMarks("barrett.csv", "bhand_controller/msg/TactileArray", "/bhand_node/tact_array", False),
-    "robotiq": HandMarks("robotiq.csv", "tactile_msgs/msg/TaxelArray", "/taxels", True),
-}
+Setup = TypeVar("Setup")  # what a hand reads of a trial before its recording (pads.json, the assessment)
 
 
 class PadSeries(NamedTuple):
@@ -65,51 +74,238 @@ class HandRecording(NamedTuple):
     notes: list[str]
 
 
-def hand_of(trial_dir: Path) -> str | None:
-    """Returns the hand whose trial a folder is (a key of :data:`HANDS`), ``None`` when it holds
-    neither a hand's CSV nor a bag.
+class PadColumns(NamedTuple):
+    """One pad of a hand's CSV table: its grid, and the column of each cell that exists."""
 
-    A CSV table wins over a bag; a bag is told by its connection list (no message is read).
-    Several bags are claimed (by Robotiq with pads.json, else by Barrett) so that converting the
-    trial names them.
+    name: str
+    rows: int
+    cols: int
+    cells: dict[str, int]  # column -> row-major index of its cell
+
+
+class TableLayout(NamedTuple):
+    """The columns of a hand's CSV table beside ``t_ns`` and ``pos_<joint>``."""
+
+    pads: list[PadColumns]
+    efforts: dict[str, str]  # joint -> the column of its effort (Barrett's strain gauges)
+
+
+class HandSource(ABC, Generic[Setup]):
+    """A robot hand as a trial source (:class:`tactile_data.converters.TrialSource`).
+
+    A subclass sets the class attributes and implements the abstract methods; the base does the
+    rest: :meth:`detect`, :meth:`convert_trial` (read, write ``taxels`` and ``joints``, find when
+    the hand closed, set the phases) and :meth:`phase_signals`.
+
+    Attributes:
+        SOURCE: The source's name.
+        EXPECTS: What a trial holds, as "not a trial" errors say it.
+        SYNTH: Its synthesiser (:class:`~tactile_data.converters.trial.SynthSpec`), or ``None``.
+        CSV_NAME: Its CSV table (read first when a bag is there too).
+        TAXEL_TYPE: The message type of its taxels in a bag (found on any topic for detection).
+        DEFAULT_TOPICS: Stream (``taxels``, ``joints``) -> topic; ``--topic`` overrides them.
+        NEEDS: Files a trial holds beside its recording (pads.json): each adds to the
+            detection score, so the hand that needs more claims a trial that fits both.
+    """
+
+    SOURCE: str
+    EXPECTS: str
+    SYNTH: SynthSpec | None = None
+    CSV_NAME: ClassVar[str]
+    TAXEL_TYPE: ClassVar[str]
+    DEFAULT_TOPICS: ClassVar[dict[str, str]]
+    NEEDS: ClassVar[tuple[str, ...]] = ()
+
+    # --- what a hand says ---------------------------------------------------------------------
+
+    @abstractmethod
+    def setup(self, trial: Trial, options: ConvertOptions | None) -> Setup:
+        """What the hand reads of a trial before its recording (its pad layout, its options).
+
+        Raises:
+            TrialError: It cannot be read or is invalid.
+        """
+
+    @abstractmethod
+    def bag_pads(self, rel: str, taxels: TopicMessages, setup: Setup) -> tuple[list[PadSeries], list[str]]:
+        """The pads of the taxel messages of a bag (``rel`` names it), and report lines.
+
+        Raises:
+            TrialError: Messages that do not fit the hand.
+        """
+
+    @abstractmethod
+    def table_layout(self, rel: str, columns: Sequence[str], setup: Setup) -> TableLayout:
+        """Which columns of its CSV table (``rel``) hold what.
+
+        Raises:
+            TrialError: Missing columns, or columns the hand does not know.
+        """
+
+    @abstractmethod
+    def flexion(self, joints: pd.DataFrame) -> list[str]:
+        """The joints, among those of a joints stream, whose positions close the hand."""
+
+    def load(self, joints: pd.DataFrame) -> tuple[np.ndarray, np.ndarray] | None:
+        """(t_ns, finger load) where the hand measures one (it changes as the lift hands the
+        object's weight to the fingers); ``None`` by default."""
+        return None
+
+    def finish(self, trial: Trial, episode: Episode, recording: HandRecording, setup: Setup) -> None:
+        """Adds what the hand knows beyond its streams to a converted episode (meta, a label,
+        report lines) before its phases are set; ``episode.meta`` already holds trial.json and
+        ``closed_ns`` (:func:`tactile_data.phases.closed_at`). Nothing by default.
+
+        Raises:
+            TrialError: What the hand finds wrong in the trial.
+        """
+
+    # --- what the base does -------------------------------------------------------------------
+
+    def detect(self, trial_dir: Path) -> int:
+        """How surely a folder is a trial of this hand: ``1 + len(NEEDS)`` when it holds the hand's
+        CSV table or a bag with a topic of :attr:`TAXEL_TYPE`, and the files it needs; several
+        bags are claimed too (converting names them); 0 otherwise.
+
+        Raises:
+            TrialError: The bag cannot be read; the hand's table or bag without a file the hand
+                needs; the bag's default taxel topic of another type. :class:`Unclaimed`: a bag
+                with no topic of the hand's type (said only when no source claims the folder).
+        """
+        missing = [name for name in self.NEEDS if not (trial_dir / name).is_file()]
+        score = 1 + len(self.NEEDS)
+        if (trial_dir / self.CSV_NAME).is_file():
+            if missing:
+                raise TrialError(f"{trial_dir.name}/{self.CSV_NAME}: a {self.SOURCE} table, which needs "
+                                 f"{missing[0]} beside it")
+            return score
+        try:
+            paths = find_bag(trial_dir)
+        except TrialError:  # several bags: claimed, so that converting names the problem
+            return 0 if missing else score
+        if not paths:
+            return 0
+        rel = bag_name(Trial(trial_dir), paths)
+        types = _bag_types(paths, rel)
+        topic = next((t for t, msgtype in types.items() if msgtype == self.TAXEL_TYPE), None)
+        if topic is not None and missing:
+            raise TrialError(f"{rel}: topic {topic} is {self.TAXEL_TYPE}, a {self.SOURCE} bag, which needs "
+                             f"{missing[0]} beside it")
+        if topic is not None:
+            return score
+        default = self.DEFAULT_TOPICS["taxels"]
+        if default in types:
+            raise TrialError(f"{rel}: topic {default} is {types[default]}, {self.SOURCE} expects {self.TAXEL_TYPE}")
+        held = listing([f"{t} ({msgtype})" for t, msgtype in sorted(types.items())]) or "no topics"
+        raise Unclaimed(rel, f"{self.TAXEL_TYPE} ({self.SOURCE})", held)
+
+    def convert_trial(self, trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SIZE,
+                      options: ConvertOptions | None = None) -> Episode:
+        """Converts one trial of the hand into ``writer``; returns the episode (streams not
+        attached). ``size`` is part of every source's signature (hands have no frames).
+
+        Raises:
+            TrialError: What :meth:`setup` and the readers raise: a missing topic or column,
+                messages or cells that do not fit the hand, bad options.
+        """
+        setup = self.setup(trial, options)
+        recording = self.read(trial, options, setup)
+        writer.add_stream("taxels", taxel_frame(recording.t_ns, recording.pads))
+        report = list(recording.notes)
+        if len(recording.joints):
+            writer.add_stream("joints", recording.joints)
+        else:
+            report.append("joints: absent")
+        signals = recording_signals(writer, recording, self.flexion, self.load)
+        episode = Episode(episode_id=trial.episode_id, source=self.SOURCE, object=trial.object, label=trial.label,
+                          meta={**trial.meta, "closed_ns": closed_at(signals)}, report=report)
+        self.finish(trial, episode, recording, setup)
+        set_phases(episode, trial, signals)
+        return episode
+
+    def phase_signals(self, episode: Episode) -> Signals:
+        """The signals that segment a written episode of the hand (``tactile-data annotate``)."""
+        return episode_signals(episode, self.flexion, self.load)
+
+    def read(self, trial: Trial, options: ConvertOptions | None, setup: Setup) -> HandRecording:
+        """Reads the trial's CSV table, else its bag (a bag beside the table is reported, not read).
+
+        Raises:
+            TrialError: See :meth:`read_bag` and :meth:`read_table`.
+        """
+        table = (trial.path / self.CSV_NAME).is_file()
+        recording = self.read_table(trial, setup) if table else self.read_bag(trial, options, setup)
+        recording.notes.extend(ignored_bag_note(trial, self.CSV_NAME))
+        return recording
+
+    def read_bag(self, trial: Trial, options: ConvertOptions | None, setup: Setup) -> HandRecording:
+        """Reads the hand's bag: its taxels (:meth:`bag_pads`) and joint states.
+
+        Raises:
+            TrialError: See :func:`tactile_data.converters.bags.read_topics`, and :meth:`bag_pads`.
+        """
+        paths = find_bag(trial.path)
+        topics = topics_for(trial, self.DEFAULT_TOPICS, options)
+        found, notes = read_topics(trial, paths, {topics["taxels"]: self.TAXEL_TYPE, topics["joints"]: JOINT_STATE})
+        taxels = found[topics["taxels"]]
+        pads, pad_notes = self.bag_pads(bag_name(trial, paths), taxels, setup)
+        return HandRecording(taxels.t_ns, pads, joint_frame(found[topics["joints"]]), [*notes, *pad_notes])
+
+    def read_table(self, trial: Trial, setup: Setup) -> HandRecording:
+        """Reads the hand's CSV table: ``t_ns`` (or ``t_s``), the cells and efforts of
+        :meth:`table_layout`, and ``pos_<joint>`` columns (radians); joints in the order of their
+        columns, those with an effort alone after them.
+
+        Raises:
+            TrialError: See :meth:`table_layout`; values that are not numbers, no samples.
+        """
+        rel = trial.rel(self.CSV_NAME)
+        raw = read_csv(trial.path / self.CSV_NAME, rel)
+        if raw is None or raw.empty:
+            raise TrialError(f"{rel}: holds no samples")
+        columns = [str(c) for c in raw.columns]
+        layout = self.table_layout(rel, columns, setup)
+        cells = [c for pad in layout.pads for c in pad.cells]
+        efforts = list(layout.efforts.values())
+        positions = [c for c in columns if c.startswith(POSITION_PREFIX)]
+        t, values, notes = time_order(read_times(raw, rel), numeric_columns(raw, [*cells, *efforts, *positions], rel),
+                                      self.CSV_NAME)
+        by_column = dict(zip([*cells, *efforts, *positions], values.T))
+        pads = []
+        for pad in layout.pads:
+            grid = np.full((len(t), pad.rows * pad.cols), np.nan, np.float32)
+            for column, flat in pad.cells.items():
+                grid[:, flat] = by_column[column]
+            pads.append(PadSeries(pad.name, pad.rows, pad.cols, grid))
+        absent = np.full(len(t), np.nan)
+        joints = {c[len(POSITION_PREFIX):]: (by_column[c], absent) for c in positions}
+        for joint, column in layout.efforts.items():
+            joints[joint] = (joints[joint][0] if joint in joints else absent, by_column[column])
+        if not positions:
+            notes.append(f"{self.CSV_NAME}: no pos_ columns; phases from the taxels alone")
+        return HandRecording(t, pads, joint_rows(t, joints), notes)
+
+
+_SEEN_TYPES: dict[tuple[Any, ...], dict[str, str]] = {}  # the last bag's connection list: each hand detects
+
+
+def _bag_types(paths: Sequence[Path], rel: str) -> dict[str, str]:
+    """:func:`~tactile_data.converters.bags.bag_types`, the last bag's remembered while its files
+    are unchanged (every hand asks for it when a trial is detected).
 
     Raises:
-        TrialError: The bag cannot be read, or holds no taxel topic that fits a hand: says what
-            it holds and what the hand expects.
+        TrialError: The bag cannot be opened.
     """
-    pads = (trial_dir / PADS_NAME).is_file()
-    fits = [name for name, hand in HANDS.items() if pads or not hand.needs_pads]
-    by_csv = [name for name in fits if (trial_dir / HANDS[name].csv).is_file()]
-    if by_csv:
-        return by_csv[0]
     try:
-        paths = find_bag(trial_dir)
-    except TrialError:  # several bags: claimed, so that converting it names the problem
-        return fits[-1]
-    if not paths:
-        return None
-    rel = bag_name(Trial(trial_dir), paths)
-    types = bag_types(paths, rel)
-    by_type = [name for name in fits if HANDS[name].taxel_type in types.values()]
-    if by_type:
-        return by_type[0]
-    raise TrialError(_unfit(rel, types, pads))
-
-
-def _unfit(rel: str, types: Mapping[str, str], pads: bool) -> str:
-    """Why a bag fits no hand: a hand's taxels without the pads.json it needs, a taxel topic of
-    the wrong type, or no taxel topic at all (with the topics it has)."""
-    for name, hand in HANDS.items():
-        topic = next((t for t, msgtype in types.items() if msgtype == hand.taxel_type), None)
-        if topic is not None:  # only a hand that needs pads.json gets here
-            return f"{rel}: topic {topic} is {hand.taxel_type}, a {name} bag, which needs {PADS_NAME} beside it"
-    hands = {name: hand for name, hand in HANDS.items() if hand.needs_pads or not pads}
-    for name, hand in hands.items():
-        if hand.taxel_topic in types:
-            return f"{rel}: topic {hand.taxel_topic} is {types[hand.taxel_topic]}, {name} expects {hand.taxel_type}"
-    wanted = " or ".join(f"{hand.taxel_type} ({name})" for name, hand in hands.items())
-    held = listing([f"{topic} ({msgtype})" for topic, msgtype in sorted(types.items())]) or "no topics"
-    return f"{rel}: no topic of type {wanted}; has {held}"
+        files = [f for p in paths for f in (sorted(p.iterdir()) if p.is_dir() else [p])]
+        key = tuple((str(f), st.st_ino, st.st_size, st.st_mtime_ns) for f in files for st in [f.stat()])
+    except OSError:  # a file went away: bag_types says what is wrong
+        return bag_types(paths, rel)
+    if key not in _SEEN_TYPES:
+        types = bag_types(paths, rel)
+        _SEEN_TYPES.clear()
+        _SEEN_TYPES[key] = types
+    return dict(_SEEN_TYPES[key])
 
 
 def ignored_bag_note(trial: Trial, csv_name: str) -> list[str]:

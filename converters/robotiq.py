@@ -10,7 +10,8 @@ Taxels are stored on each pad's full grid, NaN where a cell does not exist; the 
 into ``meta["pads"]`` so that moment features can be computed from the episode alone. The label
 is trial.json's or labels.csv's (none otherwise). Phases as for the Barrett hand: aperture =
 minus the mean position of the finger joints (the palm / scissor joints, which spread the
-fingers, left out), contact = the summed taxels.
+fingers, left out), contact = the summed taxels. What the hands share (detection, reading,
+streams, phases) is :class:`tactile_data.converters.hands.HandSource`.
 """
 
 from __future__ import annotations
@@ -18,49 +19,27 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, TypeGuard
 
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import (
-    JOINT_STATE,
-    TopicMessages,
-    bag_name,
-    find_bag,
-    joint_frame,
-    read_topics,
-    topics_for,
-)
+from tactile_data.converters.bags import TopicMessages
 from tactile_data.converters.hands import (
-    HANDS,
-    PADS_NAME,
     POSITION_PREFIX,
     HandRecording,
+    HandSource,
+    PadColumns,
     PadSeries,
-    episode_signals,
-    hand_of,
-    ignored_bag_note,
-    joint_rows,
+    TableLayout,
     listing,
-    numeric_columns,
-    recording_signals,
-    taxel_frame,
-    time_order,
 )
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError, read_csv, read_times, set_phases
+from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, TrialError
 from tactile_data.episode import Episode
-from tactile_data.formats.episode_writer import EpisodeWriter
-from tactile_data.frames import DEFAULT_SIZE
-from tactile_data.phases import Signals, closed_at
 
-__all__ = ["SOURCE", "Pad", "convert_trial", "detect", "phase_signals", "read_pads"]
+__all__ = ["PADS_NAME", "ROBOTIQ", "Pad", "Robotiq", "finger_joints", "read_pads"]
 
-SOURCE = "robotiq"
-CSV_NAME = HANDS[SOURCE].csv
-TAXEL_ARRAY = HANDS[SOURCE].taxel_type
-DEFAULT_TOPICS = {"taxels": HANDS[SOURCE].taxel_topic, "joints": "/joint_states"}
+PADS_NAME = "pads.json"
 TIME_COLUMNS = ("t_ns", "t_s")
 SPREAD_WORDS = ("palm", "scissor")  # joints that spread the fingers rather than close them
 
@@ -138,14 +117,58 @@ def read_pads(trial: Trial) -> list[Pad]:
     return pads
 
 
-def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is a Robotiq trial: pads.json plus robotiq.csv or a bag with a
-    TaxelArray topic (:func:`~tactile_data.converters.hands.hand_of`).
+class Robotiq(HandSource[list[Pad]]):
+    """The Robotiq 3-finger hand as a trial source; its setup is the trial's pads.json."""
 
-    Raises:
-        TrialError: The bag cannot be read, or fits neither hand.
-    """
-    return hand_of(trial_dir) == SOURCE
+    SOURCE = "robotiq"
+    EXPECTS = "pads.json with robotiq.csv or a bag"
+    SYNTH = SynthSpec(storages=("csv", "mcap"))
+    CSV_NAME = "robotiq.csv"
+    TAXEL_TYPE = "tactile_msgs/msg/TaxelArray"
+    DEFAULT_TOPICS = {"taxels": "/taxels", "joints": "/joint_states"}
+    NEEDS = (PADS_NAME,)
+
+    def setup(self, trial: Trial, options: ConvertOptions | None) -> list[Pad]:
+        return read_pads(trial)
+
+    def bag_pads(self, rel: str, taxels: TopicMessages, setup: list[Pad]) -> tuple[list[PadSeries], list[str]]:
+        """The pads of pads.json, matched by name.
+
+        Raises:
+            TrialError: Pads that do not match pads.json (:func:`_bag_grids`).
+        """
+        grids = _bag_grids(rel, setup, taxels)
+        return [PadSeries(p.name, p.rows, p.cols, g) for p, g in zip(setup, grids)], []
+
+    def table_layout(self, rel: str, columns: Sequence[str], setup: list[Pad]) -> TableLayout:
+        """One ``<pad>_<r>_<c>`` column per cell that pads.json lists, and nothing else.
+
+        Raises:
+            TrialError: Columns for cells pads.json does not list (or any other column), missing
+                cell columns.
+        """
+        pads = [PadColumns(p.name, p.rows, p.cols, {f"{p.name}_{r}_{c}": r * p.cols + c for r, c in p.cells})
+                for p in setup]
+        cells = {c for pad in pads for c in pad.cells}
+        unknown = [c for c in columns if c not in cells and c not in TIME_COLUMNS and not c.startswith(POSITION_PREFIX)]
+        if unknown:
+            raise TrialError(f"{rel}: columns that are no cell of pads.json (nor t_ns or pos_<joint>): "
+                             f"{listing(unknown)}")
+        have = set(columns)
+        missing = [c for pad in pads for c in pad.cells if c not in have]
+        if missing:
+            raise TrialError(f"{rel}: missing columns {listing(missing)} (cells that pads.json lists)")
+        return TableLayout(pads, {})
+
+    def flexion(self, joints: pd.DataFrame) -> list[str]:
+        return finger_joints(joints)
+
+    def finish(self, trial: Trial, episode: Episode, recording: HandRecording, setup: list[Pad]) -> None:
+        """The pad layouts go into ``meta["pads"]``."""
+        episode.meta["pads"] = [p.to_json() for p in setup]
+
+
+ROBOTIQ = Robotiq()
 
 
 def _check_cells(rel: str, pads: Sequence[Pad], grids: Sequence[np.ndarray], what: str) -> None:
@@ -203,83 +226,7 @@ def _bag_grids(rel: str, pads: Sequence[Pad], data: TopicMessages) -> list[np.nd
     return grids
 
 
-def read_bag(trial: Trial, pads: Sequence[Pad], options: ConvertOptions | None) -> HandRecording:
-    """Reads a Robotiq bag: the taxel arrays and the joint states.
-
-    Raises:
-        TrialError: See :func:`tactile_data.converters.bags.read_topics`; or pads that do not
-            match pads.json.
-    """
-    paths = find_bag(trial.path)
-    topics = topics_for(trial, DEFAULT_TOPICS, options)
-    found, notes = read_topics(trial, paths, {topics["taxels"]: TAXEL_ARRAY, topics["joints"]: JOINT_STATE})
-    taxels = found[topics["taxels"]]
-    grids = _bag_grids(bag_name(trial, paths), pads, taxels)
-    series = [PadSeries(p.name, p.rows, p.cols, g) for p, g in zip(pads, grids)]
-    return HandRecording(taxels.t_ns, series, joint_frame(found[topics["joints"]]), notes)
-
-
-def read_robotiq_csv(trial: Trial, pads: Sequence[Pad]) -> HandRecording:
-    """Reads ``robotiq.csv``: ``t_ns`` (or ``t_s``), ``<pad>_<r>_<c>`` per cell, ``pos_<joint>``.
-
-    Raises:
-        TrialError: Columns for cells pads.json does not list (or any other column), missing
-            cell columns, values that are not numbers, no samples.
-    """
-    rel = trial.rel(CSV_NAME)
-    raw = read_csv(trial.path / CSV_NAME, rel)
-    if raw is None or raw.empty:
-        raise TrialError(f"{rel}: holds no samples")
-    cells = {f"{p.name}_{r}_{c}": (j, r * p.cols + c) for j, p in enumerate(pads) for r, c in p.cells}
-    positions = [str(c) for c in raw.columns if str(c).startswith(POSITION_PREFIX)]
-    unknown = [str(c) for c in raw.columns if c not in cells and c not in TIME_COLUMNS and c not in positions]
-    if unknown:
-        raise TrialError(f"{rel}: columns that are no cell of pads.json (nor t_ns or pos_<joint>): {listing(unknown)}")
-    missing = [c for c in cells if c not in raw]
-    if missing:
-        raise TrialError(f"{rel}: missing columns {listing(missing)} (cells that pads.json lists)")
-    t, values, notes = time_order(read_times(raw, rel), numeric_columns(raw, [*cells, *positions], rel), CSV_NAME)
-    grids = [np.full((len(t), p.rows * p.cols), np.nan, np.float32) for p in pads]
-    for k, (j, flat) in enumerate(cells.values()):
-        grids[j][:, flat] = values[:, k]
-    series = [PadSeries(p.name, p.rows, p.cols, g) for p, g in zip(pads, grids)]
-    absent = np.full(len(t), np.nan)
-    joints = {c[len(POSITION_PREFIX):]: (values[:, len(cells) + k], absent) for k, c in enumerate(positions)}
-    return HandRecording(t, series, joint_rows(t, joints), notes)
-
-
 def finger_joints(joints: pd.DataFrame) -> list[str]:
     """The joints with positions that close the fingers (not the palm / scissor joints)."""
     named = joints.loc[joints["position"].notna(), "joint"].unique().tolist()
     return [j for j in named if not any(word in j.lower() for word in SPREAD_WORDS)]
-
-
-def phase_signals(episode: Episode) -> Signals:
-    """The signals that segment a Robotiq episode's phases (``tactile-data annotate``)."""
-    return episode_signals(episode, finger_joints)
-
-
-def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SIZE,
-                  options: ConvertOptions | None = None) -> Episode:
-    """Converts one Robotiq trial into ``writer``; returns the episode (streams not attached).
-
-    ``size`` is part of every source's signature (the Robotiq hand has no frames).
-
-    Raises:
-        TrialError: A bad pads.json, a missing topic or column, cells that do not match pads.json.
-    """
-    pads = read_pads(trial)
-    recording = read_robotiq_csv(trial, pads) if (trial.path / CSV_NAME).is_file() else read_bag(trial, pads, options)
-    recording.notes.extend(ignored_bag_note(trial, CSV_NAME))
-    writer.add_stream("taxels", taxel_frame(recording.t_ns, recording.pads))
-    report = list(recording.notes)
-    if len(recording.joints):
-        writer.add_stream("joints", recording.joints)
-    else:
-        report.append("joints: absent")
-    signals = recording_signals(writer, recording, finger_joints)
-    meta = {**trial.meta, "pads": [p.to_json() for p in pads], "closed_ns": closed_at(signals)}
-    episode = Episode(episode_id=trial.episode_id, source=SOURCE, object=trial.object, label=trial.label, meta=meta,
-                      report=report)
-    set_phases(episode, trial, signals)
-    return episode

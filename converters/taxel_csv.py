@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.converters.trial import ConvertOptions, TrialError
+from tactile_data.converters.trial import RowError as FailedRow
 from tactile_data.episode import Episode
 
 __all__ = ["SOURCE", "RowError", "TableError", "detect_file", "read_table"]
@@ -58,12 +59,8 @@ def detect_file(path: Path) -> bool:
     return not any(column.strip() in TIME_COLUMNS for column in header)
 
 
-class RowError(TableError):
+class RowError(TableError, FailedRow):
     """One row of a table cannot become an episode (the others still do)."""
-
-    def __init__(self, episode_id: str, message: str) -> None:
-        super().__init__(message)
-        self.episode_id = episode_id
 
 
 def read_table(path: Path, options: ConvertOptions) -> tuple[list[Episode | RowError], list[str]]:

@@ -1,4 +1,5 @@
-"""What every source shares: a trial folder, its trial.json, labels, manual phases, input hashes."""
+"""What every source shares: a trial folder, its trial.json, labels, manual phases, input hashes,
+and the errors of trials, table rows and detection."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import io
 import json
 import math
 import stat
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,8 +25,12 @@ __all__ = [
     "MAX_DATA_BYTES",
     "MAX_META_BYTES",
     "ConvertOptions",
+    "RowError",
+    "SynthSpec",
     "Trial",
     "TrialError",
+    "Unclaimed",
+    "apply_phases",
     "check_file",
     "hash_inputs",
     "read_labels_csv",
@@ -47,6 +52,41 @@ INT32_MAX = 2**31 - 1
 
 class TrialError(ValueError):
     """A trial cannot be converted; the message is one line naming the file and the problem."""
+
+
+class RowError(TrialError):
+    """One row of a tabular grasp set cannot become an episode (the others still do)."""
+
+    def __init__(self, episode_id: str, message: str) -> None:
+        super().__init__(message)
+        self.episode_id = episode_id
+
+
+class Unclaimed(TrialError):
+    """What a source's ``detect`` found in a folder it does not claim: a file of the kind it reads
+    (a bag) holding nothing of its own. It surfaces only when no source claims the folder; the
+    findings of several sources on one file become one line (:meth:`merge`):
+    ``trial_004/grasp.bag: no topic of type A (barrett) or B (robotiq); has /joint_states (...)``.
+
+    Attributes:
+        file: The file as errors name it.
+        wanted: What the source looks for in it, naming the source: ``A (barrett)``.
+        held: What the file holds instead.
+    """
+
+    def __init__(self, file: str, wanted: str, held: str, what: str = "topic of type") -> None:
+        super().__init__(f"{file}: no {what} {wanted}; has {held}")
+        self.file, self.wanted, self.held, self.what = file, wanted, held, what
+
+    @staticmethod
+    def merge(findings: Sequence[Unclaimed]) -> TrialError:
+        """One error from the findings of several sources (the first one's file, when they name
+        different files or look for different kinds of thing)."""
+        first = findings[0]
+        if any((f.file, f.what) != (first.file, first.what) for f in findings):
+            return first
+        wanted = " or ".join(dict.fromkeys(f.wanted for f in findings))
+        return Unclaimed(first.file, wanted, first.held, first.what)
 
 
 @dataclass(frozen=True)
@@ -73,6 +113,32 @@ class ConvertOptions:
     def digest(self) -> str:
         """SHA-256 of the options: a change of options converts again."""
         return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class SynthSpec:
+    """What ``tactile-data synth --source NAME`` knows of a source's synthesiser, the function
+    ``tactile_data.synth.SYNTHESISERS[NAME]``, called ``(out, *, episodes, seed, progress,
+    **options)`` (a source's ``SYNTH``; see :class:`tactile_data.converters.TrialSource`).
+
+    Attributes:
+        storages: The values its ``storage`` option takes (``--storage``), its default first;
+            ``()`` when it writes one layout.
+        options: The other command-line options it takes, by keyword: ``duration_s``
+            (``--duration``), ``width`` and ``height`` (``--width``, ``--height``).
+        unit: What the counts it passes to ``progress`` are (``frame``, ``sample``).
+        total: The sum of those counts for a number of trials and the options given (``None``
+            where that is not known beforehand: the progress bar then counts without a total).
+    """
+
+    storages: tuple[str, ...] = ()
+    options: frozenset[str] = frozenset({"duration_s"})
+    unit: str = "sample"
+    total: Callable[[int, Mapping[str, Any]], int] | None = None
+
+    def progress_total(self, episodes: int, options: Mapping[str, Any]) -> int | None:
+        """The progress bar's total for ``episodes`` trials (``None``: not known)."""
+        return None if self.total is None else self.total(episodes, options)
 
 
 SPECIAL_FILES = {stat.S_IFIFO: "a FIFO", stat.S_IFSOCK: "a socket", stat.S_IFCHR: "a character device",
@@ -323,20 +389,33 @@ def read_manual_phases(trial: Trial) -> dict[str, tuple[int, int]] | None:
         raise TrialError(f"{trial.rel('phases.json')}: {error}") from None
 
 
+def apply_phases(episode: Episode, manual: Mapping[str, tuple[int, int]] | None, signals: Signals,
+                 start_time_ns: int | None) -> None:
+    """Sets an episode's phases, the one place where manual phases win over segmentation (both
+    ``convert`` and ``annotate`` come here): the ``manual`` ones are kept, the others segmented
+    from ``signals`` (:func:`tactile_data.phases.resolve_phases`), the recording starting at
+    ``start_time_ns`` (trial.json's) when that is before its first sample. The report's
+    ``phases:`` lines are replaced by the new ones.
+
+    Raises:
+        ValueError: The manual phases overlap, are reversed or leave the recording.
+    """
+    episode.phases, episode.phases_method, notes = resolve_phases(manual, signals.started_at(start_time_ns))
+    episode.report = [line for line in episode.report if not line.startswith("phases:")] + notes
+
+
 def set_phases(episode: Episode, trial: Trial, signals: Signals) -> None:
-    """Sets the episode's phases: those of ``phases.json`` win, the others are segmented from
-    ``signals`` (:func:`tactile_data.phases.resolve_phases`); adds the notes to its report. The
-    recording spans from trial.json's ``start_time_ns`` (when earlier than the first sample).
+    """Sets a converted episode's phases (:func:`apply_phases`): those of the trial's
+    ``phases.json`` win, the others are segmented from ``signals``.
 
     Raises:
         TrialError: phases.json is malformed, or its phases overlap or leave the recording.
     """
     manual = read_manual_phases(trial)
     try:
-        episode.phases, episode.phases_method, notes = resolve_phases(manual, signals.started_at(trial.start_time_ns))
+        apply_phases(episode, manual, signals, trial.start_time_ns)
     except ValueError as error:
         raise TrialError(f"{trial.rel('phases.json')}: {error}") from None
-    episode.report += notes
 
 
 def parse_phases(data: Any) -> dict[str, tuple[int, int]]:

@@ -3,12 +3,19 @@
 Motion-JPEG sources (what UVC cameras record) pass their packets through unchanged (with the
 standard Huffman tables added where missing) and are decoded at reduced scale in the DCT
 domain; every other codec is decoded and re-encoded as JPEG.
+
+A video that is re-encoded is decoded, JPEG-encoded and preprocessed in a thread of its own,
+at most :data:`ENCODE_AHEAD` frames ahead of the caller, which writes them (OpenCV releases the
+GIL while it works, so the two overlap on two cores; so do the threads of a trial's two
+cameras). Frames come out in decode order; memory does not grow with the video's length.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+import queue
+import threading
+from collections.abc import Generator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +33,11 @@ JPEG_QUALITY = 90
 EXACT_COUNT_SUFFIXES = (".mp4", ".avi", ".mov")
 REDUCED_GRAYSCALE = ((8, cv2.IMREAD_REDUCED_GRAYSCALE_8), (4, cv2.IMREAD_REDUCED_GRAYSCALE_4),
                      (2, cv2.IMREAD_REDUCED_GRAYSCALE_2))
+# Frames the encoder thread may have ready before the caller takes them (JPEG and ML-ready
+# pixels, some 0.2 MB at 1280x720): enough to ride out the writer's bursts (a Parquet row group,
+# an MCAP chunk), few enough that memory stays flat.
+ENCODE_AHEAD = 16
+ENCODER_THREAD = "jpeg-encoder"  # the name of each encoder thread starts so, the video's name follows
 
 
 def is_video_name(name: str, stem: str) -> bool:
@@ -98,12 +110,16 @@ def _reduced_flag(info: VideoInfo, size: int) -> int:
     return next((flag for scale, flag in REDUCED_GRAYSCALE if side // scale >= size), cv2.IMREAD_GRAYSCALE)
 
 
-def iter_frames(info: VideoInfo, *, size: int = DEFAULT_SIZE) -> Iterator[tuple[bytes, np.ndarray] | None]:
+def iter_frames(info: VideoInfo, *, size: int = DEFAULT_SIZE) -> Generator[tuple[bytes, np.ndarray] | None, None, None]:
     """Yields ``(jpeg, pixels)`` per frame in decode order, ``None`` for a frame that fails to decode.
 
-    ``pixels`` is the ML-ready ``size`` x ``size`` grayscale frame.
+    ``pixels`` is the ML-ready ``size`` x ``size`` grayscale frame. A video that is re-encoded is
+    decoded and encoded in a thread of its own (see the module docstring): an error there is
+    raised here, and the thread has ended once the generator is exhausted, closed or left by an
+    exception (an interrupt included).
     """
-    cap = cv2.VideoCapture(str(info.path), cv2.CAP_FFMPEG)
+    # One FFmpeg thread: the encoder threads (or a second worker process) have the other cores.
+    cap = cv2.VideoCapture(str(info.path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
     try:
         if info.passthrough:
             cap.set(cv2.CAP_PROP_FORMAT, -1)  # raw packets: the JPEG bytes as recorded
@@ -116,11 +132,54 @@ def iter_frames(info: VideoInfo, *, size: int = DEFAULT_SIZE) -> Iterator[tuple[
                 gray = cv2.imdecode(np.frombuffer(jpeg, np.uint8), flag)
                 yield None if gray is None else (jpeg, preprocess(gray, size))
         else:
-            while True:
-                ok, image = cap.read()
-                if not ok:
-                    return
-                ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-                yield (encoded.tobytes(), preprocess(crop_square(image), size, cropped=True)) if ok else None
+            yield from _reencoded(cap, size, f"{ENCODER_THREAD} {info.path.name}")
     finally:
         cap.release()
+
+
+def _encode(image: np.ndarray, size: int) -> tuple[bytes, np.ndarray] | None:
+    """A decoded frame's JPEG and ML-ready pixels (``None`` if it does not encode)."""
+    ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    return (encoded.tobytes(), preprocess(crop_square(image), size, cropped=True)) if ok else None
+
+
+_END = object()  # the encoder thread's last item, after the last frame
+PUT_WAIT_S = 0.05  # how often an encoder thread waiting for room looks whether it should stop
+
+
+def _reencoded(cap: cv2.VideoCapture, size: int, name: str) -> Generator[tuple[bytes, np.ndarray] | None, None, None]:
+    """Passes on, in order, the frames that the encoder thread decodes and encodes from ``cap``."""
+    ready: queue.Queue[object] = queue.Queue(maxsize=ENCODE_AHEAD)
+    stop = threading.Event()
+
+    def put(item: object) -> None:
+        while not stop.is_set():
+            try:
+                ready.put(item, timeout=PUT_WAIT_S)
+                return
+            except queue.Full:
+                continue
+
+    def encode_all() -> None:
+        try:
+            while not stop.is_set():
+                ok, image = cap.read()
+                if not ok:
+                    break
+                put((_encode(image, size),))  # in a tuple: a frame that does not encode is None
+        except BaseException as error:  # noqa: BLE001 - raised in the caller's thread
+            put(error)
+        else:
+            put(_END)
+
+    encoder = threading.Thread(target=encode_all, name=name)
+    encoder.start()
+    try:
+        while (item := ready.get()) is not _END:
+            if isinstance(item, BaseException):
+                raise item
+            assert isinstance(item, tuple)
+            yield item[0]
+    finally:  # done, failed, closed or interrupted: the encoder stops where it is
+        stop.set()
+        encoder.join()

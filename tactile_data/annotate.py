@@ -9,14 +9,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tactile_data.converters import SOURCES
-from tactile_data.converters.trial import MAX_META_BYTES, TrialError, check_file, parse_phases
+from tactile_data.converters.trial import MAX_META_BYTES, TrialError, apply_phases, check_file, parse_phases
 from tactile_data.episode import PHASES, Episode
 from tactile_data.formats.mcap_episode import read_mcap_episode, rewrite_mcap_episode
 from tactile_data.formats.parquet_dataset import EPISODES_FILE, open_dataset, read_episode_rows, write_episodes_table
 from tactile_data.locate import Located
 from tactile_data.lock import output_lock
 from tactile_data.manifest import STATE_DIR, output_records, read_manifest, write_manifest
-from tactile_data.phases import Signals, resolve_phases
+from tactile_data.phases import Signals
 
 __all__ = ["AnnotateResult", "AnnotationError", "annotate", "read_annotations"]
 
@@ -70,12 +70,11 @@ def _csv_annotations(text: str) -> dict[str, dict[str, list[int]]]:
 
 
 def _signals(episode: Episode) -> Signals:
-    """The segmentation signals of an episode's source (its time span alone for a source
-    without phases), the recording starting at trial.json's ``start_time_ns``."""
-    module = SOURCES.get(episode.source)
-    signals = Signals(*(episode.time_range or (0, 0))) if module is None else module.phase_signals(episode)
-    start = episode.meta.get("start_time_ns")
-    return signals.started_at(start if isinstance(start, int) else None)
+    """The segmentation signals of an episode: its source's ``phase_signals``
+    (:class:`~tactile_data.converters.TrialSource`), its time span alone for a source without
+    phases (a tabular set, or a source this version does not know)."""
+    source = SOURCES.get(episode.source)
+    return Signals(*(episode.time_range or (0, 0))) if source is None else source.phase_signals(episode)
 
 
 def _new_phases(episode: Episode, manual: dict[str, dict[str, tuple[int, int]]] | None) -> str | None:
@@ -92,8 +91,8 @@ def _new_phases(episode: Episode, manual: dict[str, dict[str, tuple[int, int]]] 
         return "kept"
     before = (episode.phases, episode.phases_method, episode.report)
     given = manual[episode.episode_id] if manual is not None else None
-    episode.phases, episode.phases_method, notes = resolve_phases(given, _signals(episode))
-    episode.report = [line for line in episode.report if not line.startswith("phases:")] + notes
+    start = episode.meta.get("start_time_ns")  # trial.json's, which sources keep in meta
+    apply_phases(episode, given, _signals(episode), start if isinstance(start, int) else None)
     return "same" if (episode.phases, episode.phases_method, episode.report) == before else "done"
 
 

@@ -5,8 +5,9 @@
 
 summed over the n fingers, with t_i finger i's largest cell value (N/cm²) and s_i its strain at
 the moment of assessment. With the default weights k_t = k_s = 2n, n (1/k_t + 1/k_s) = 1, so
-q = 1 exactly when every finger sits at its thresholds (t_i = t*, s_i = s*); a grasp is stable
-when q > :attr:`AssessmentParams.threshold`.
+q = 1 exactly when every finger sits at its thresholds (t_i = t*, s_i = s*). A grasp is stable
+when q > :attr:`AssessmentParams.threshold` both when the closing ends and, still, at the end of
+the lift-and-swing check (:meth:`AssessmentParams.stable_grasp`).
 """
 
 from __future__ import annotations
@@ -75,8 +76,21 @@ class AssessmentParams:
         return {"t_star": self.t_star, "s_star": self.s_star, "k_t": k_t, "k_s": k_s, "threshold": self.threshold}
 
     def stable(self, q: float) -> bool:
-        """Tells whether a grasp of quality ``q`` is stable (q > threshold)."""
+        """Tells whether q is above the threshold (q > threshold) at one moment."""
         return q > self.threshold
+
+    def stable_grasp(self, q_closed: float | None, q_final: float) -> bool:
+        """Tells whether a grasp is stable (Guo et al.): q above the threshold when the closing
+        ended (``q_closed``) and *still* above it at the end, after the lift-and-swing check
+        (``q_final``).
+
+        Without a closing moment (``q_closed`` is ``None``, or NaN: the closing was not found in
+        the signals, e.g. a recording that starts with the hand already closed) the first check
+        cannot be made, and ``q_final`` alone decides: the check after the lift-and-swing is
+        the one the label is about, and a grasp that holds the object at its end was made.
+        """
+        closed = q_closed is None or math.isnan(q_closed) or self.stable(q_closed)
+        return closed and self.stable(q_final)
 
 
 def grasp_quality(t_max: Sequence[float], strain: Sequence[float],

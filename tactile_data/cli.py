@@ -24,7 +24,6 @@ __all__ = ["main"]
 
 OK, PROBLEMS, USAGE = 0, 1, 2
 TOPIC_STREAMS = ("taxels", "joints")  # the streams that robot-hand bags carry
-STORAGES = {"barrett": ("ros1", "ros2", "mcap", "csv"), "robotiq": ("csv", "mcap")}  # synth --storage
 
 
 class CliError(Exception):
@@ -57,28 +56,32 @@ def _bar(args: argparse.Namespace, total: int | None, unit: str, desc: str) -> t
 # --- synth -----------------------------------------------------------------------------------
 
 def cmd_synth(args: argparse.Namespace) -> int:
-    from tactile_data.synth import SYNTHESISERS
+    from tactile_data.converters import synth_sources, synthesiser
 
     if args.out.exists() and any(args.out.iterdir()):
         raise CliError(f"{args.out}: exists and is not empty (synth writes a whole session; choose a new folder)")
-    synthesise = SYNTHESISERS[args.source]
-    options = {"episodes": args.episodes, "seed": args.seed}
+    specs = synth_sources()
+    spec = specs[args.source]
+    options: dict[str, object] = {}
     if args.width or args.height:
-        if args.source != "exo":
-            raise CliError("--width and --height set the tactile video size: only for --source exo")
+        if "width" not in spec.options:
+            sized = ", ".join(name for name, s in specs.items() if "width" in s.options) or "none"
+            raise CliError(f"--width and --height set the tactile video size: only for --source {sized}")
         width = args.width or round(args.height * 16 / 9)
         options.update(width=width, height=args.height or round(width * 9 / 16))
     if args.duration:
+        if "duration_s" not in spec.options:
+            raise CliError(f"--duration: --source {args.source} takes no duration")
         options["duration_s"] = args.duration
     if args.storage:
-        if args.storage not in STORAGES.get(args.source, ()):
+        if args.storage not in spec.storages:
             raise CliError(f"--storage {args.storage}: --source {args.source} writes "
-                           f"{', '.join(STORAGES.get(args.source, ())) or 'no storage variants'}")
+                           f"{', '.join(spec.storages) or 'no storage variants'}")
         options["storage"] = args.storage
-    # exo reports frames (two cameras at 30 fps); the hands report samples
-    frames = args.episodes * 2 * round((args.duration or 7.0) * 30) if args.source == "exo" else None
-    with _bar(args, frames, "frame" if frames else "sample", f"synth {args.source}") as bar:
-        truth = synthesise(args.out, progress=bar.update, **options)
+    total = spec.progress_total(args.episodes, options)
+    with _bar(args, total, spec.unit, f"synth {args.source}") as bar:
+        truth = synthesiser(args.source)(args.out, episodes=args.episodes, seed=args.seed, progress=bar.update,
+                                         **options)
     labels = [t["label"] for t in truth["trials"].values()]
     print(f"wrote {len(labels)} {args.source} trials to {args.out} "
           f"({labels.count('stable')} stable, {labels.count('unstable')} unstable); "
@@ -235,8 +238,9 @@ def _positive(value: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tactile_data.converters import FILE_SOURCES, SOURCES
-    from tactile_data.synth import SYNTHESISERS
+    from tactile_data.converters import FILE_SOURCES, SOURCES, synth_sources
+
+    synthesised = synth_sources()
 
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -259,16 +263,17 @@ def build_parser() -> argparse.ArgumentParser:
                 "Write a physically plausible synthetic raw session in the raw layout, with its ground truth "
                 "(labels, phase boundaries, parameters) in OUT/ground_truth.json.")
     p.add_argument("out", type=Path, metavar="OUT")
-    p.add_argument("--source", choices=sorted(SYNTHESISERS), default="exo",
+    p.add_argument("--source", choices=list(synthesised), default="exo",
                    help="which system to synthesise (default: exo)")
     p.add_argument("--episodes", type=_positive, default=8, help="trials to write (default: 8)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--width", type=_positive, help="exo: video width in pixels (default: 1280, as the paper)")
     p.add_argument("--height", type=_positive, help="exo: video height (default: width x 9/16)")
     p.add_argument("--duration", type=float, help="seconds per trial (default: the source's, exo 7 as the paper)")
-    p.add_argument("--storage", choices=["ros1", "ros2", "mcap", "csv"],
-                   help="barrett: ROS1 bag, ROS 2 bag (sqlite3 or MCAP) or CSV (default ros1); "
-                        "robotiq: csv (default) or mcap")
+    storages = {name: spec.storages for name, spec in synthesised.items() if spec.storages}
+    p.add_argument("--storage", choices=list(dict.fromkeys(s for kinds in storages.values() for s in kinds)),
+                   help="how the trials are stored; " + "; ".join(
+                       f"{name}: {', '.join(kinds)} (default {kinds[0]})" for name, kinds in storages.items()))
 
     p = command("convert", cmd_convert, "raw session/trial -> MCAP and Parquet episodes",
                 "Convert a raw session, one trial folder, or one tabular file into episodes: "

@@ -17,6 +17,7 @@ import multiprocessing
 import os
 import select
 import signal
+import tempfile
 import threading
 import time
 import traceback
@@ -61,6 +62,9 @@ __all__ = ["ConvertSummary", "InputError", "TrialResult", "convert"]
 
 LONGEST_SUFFIX = len(".parquet")
 STOP_GRACE_S = 2.0  # how long a stopping worker may take to finish putting an episode in place
+# Set only while this process starts its forkserver: the forkserver's import of this module then
+# also warms it up (:func:`_warm_up`), and takes the variable out of its environment.
+WARM_UP_VARIABLE = "TACTILE_DATA_WARM_FORKSERVER"
 
 
 @dataclass(frozen=True)
@@ -299,16 +303,55 @@ def _alive(pid: int) -> bool:
 
 def _pool_context() -> multiprocessing.context.BaseContext:
     """fork when this process has one thread (workers start at once, nothing imported again);
-    else forkserver with our modules preloaded (fork after threads can deadlock)."""
+    else forkserver (fork after threads can deadlock), started warm (:func:`_start_forkserver`).
+
+    Importing numpy, OpenCV or pyarrow starts native threads (OpenBLAS, jemalloc), so a process
+    that has imported this module uses the forkserver."""
     methods = multiprocessing.get_all_start_methods()
     single_threaded = os.path.isdir("/proc/self/task") and len(os.listdir("/proc/self/task")) == 1
     if "fork" in methods and single_threaded:
         return multiprocessing.get_context("fork")
     if "forkserver" in methods:
         context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload([__name__])
+        _start_forkserver(context)
         return context
     return multiprocessing.get_context("spawn")
+
+
+def _start_forkserver(context: multiprocessing.context.BaseContext) -> None:
+    """Starts this process's forkserver if it is not running, with the main module and this one
+    preloaded and warmed up: every worker forked from it starts ready, in this pool and in every
+    later one of this process. The forkserver does this once; its workers would each do it for
+    every pool.
+
+    The variable is in the environment only while the forkserver is spawned (a subprocess that
+    another thread starts meanwhile may see it: it would only warm up, for nothing)."""
+    from multiprocessing import forkserver
+
+    context.set_forkserver_preload(["__main__", __name__])
+    os.environ[WARM_UP_VARIABLE] = "1"
+    try:
+        forkserver.ensure_running()
+    finally:
+        os.environ.pop(WARM_UP_VARIABLE, None)
+
+
+def _warm_up() -> None:
+    """Converts a tiny synthetic exoskeleton trial in a temporary folder and forgets it: what
+    conversions import or build on first use (ROS types and their CDR serialisers, the Parquet
+    and MCAP writers, lazily imported modules) is then ready in this process. Best effort: a
+    failure here only leaves the process cold."""
+    try:
+        with tempfile.TemporaryDirectory(prefix="tactile-data-warm-up-") as tmp_name:
+            from tactile_data.synth.exo import synth_exo_session  # only here: convert needs no synthesiser
+
+            tmp = Path(tmp_name)
+            synth_exo_session(tmp / "raw", episodes=1, width=64, height=36, duration_s=1.1)
+            (tmp / "out").mkdir()
+            convert_one(TrialJob(tmp / "raw" / "trial_000", "exo", tmp / "out", FORMATS, True, False, DEFAULT_SIZE,
+                                 {}))
+    except Exception:  # noqa: BLE001 - a cold worker is slower, never wrong
+        pass
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -477,3 +520,18 @@ def _write_episodes_table(out: Path) -> None:
     rows = [m["row"] for m in read_manifests(out) if "parquet" in m["formats"]]
     if rows or (out / "dataset").exists():
         write_episodes_table(out / "dataset", rows)
+
+
+def _warm_forkserver() -> None:
+    """In the forkserver that :func:`_start_forkserver` spawned (it imports this module): warms it
+    up, Ctrl-C left to the parent meanwhile (as the forkserver leaves it once it serves)."""
+    if os.environ.pop(WARM_UP_VARIABLE, None) != "1" or threading.current_thread() is not threading.main_thread():
+        return
+    interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        _warm_up()
+    finally:
+        signal.signal(signal.SIGINT, interrupt)
+
+
+_warm_forkserver()

@@ -12,14 +12,12 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tactile_data.converters import FILE_SOURCES, SOURCES
+from tactile_data.converters import FILE_SOURCES, SOURCES, detect_source, expected_files
 from tactile_data.converters.trial import MAX_DATA_BYTES, TrialError, check_file
 from tactile_data.manifest import STATE_DIR
 
 __all__ = ["Discovery", "Found", "InputError", "MAX_STREAMED_BYTES", "find_trials", "input_files"]
 
-TRIAL_HINT = ("exo needs tactip_0.<mp4|avi|mkv|mov>; barrett a bag with /bhand_node/tact_array or barrett.csv; "
-              "robotiq pads.json with robotiq.csv or a bag")
 READ_WHOLE = {".csv", ".txt", ".json", ".bin", ".yaml", ".yml", ".msg"}  # inputs parsed in memory
 MAX_STREAMED_BYTES = 16 << 30  # videos and bags, read as a stream: an hour of 1280x720 MJPEG
 MAX_DEPTH = 4  # bag folders nest; nothing of ours nests deeper
@@ -81,10 +79,7 @@ def _detect(folder: Path, source: str) -> Found:
     """Detects one folder's source; any failure is that folder's problem."""
     try:
         input_files(folder)
-        if source == "auto":
-            found = next((name for name, module in SOURCES.items() if module.detect(folder)), None)
-        else:
-            found = source if SOURCES[source].detect(folder) else None
+        found = detect_source(folder, None if source == "auto" else [source])
     except TrialError as error:
         return Found(folder, problem=str(error))
     except Exception as error:  # noqa: BLE001 - a detection crash fails this trial only
@@ -92,7 +87,7 @@ def _detect(folder: Path, source: str) -> Found:
     wanted = "any known source" if source == "auto" else f"source {source}"
     if found:
         return Found(folder, found)
-    return Found(folder, problem=f"{folder.name}: not a trial of {wanted} ({TRIAL_HINT})", unknown=True)
+    return Found(folder, problem=f"{folder.name}: not a trial of {wanted} ({expected_files()})", unknown=True)
 
 
 def find_trials(src: Path, source: str = "auto", *, out: Path | None = None) -> Discovery:
@@ -123,7 +118,7 @@ def find_trials(src: Path, source: str = "auto", *, out: Path | None = None) -> 
     trials = [_detect(d, source) for d in folders if not d.name.startswith(".")]
     if all(t.unknown for t in trials):  # a trial with a problem of its own fails alone instead
         wanted = "any known source" if source == "auto" else f"source {source}"
-        reason = TRIAL_HINT if itself.unknown or itself.problem is None else itself.problem
+        reason = expected_files() if itself.unknown or itself.problem is None else itself.problem
         raise InputError(f"{src}: not a session or trial folder of {wanted} ({reason})")
     notes = [f"{src.name}: hidden folders are not trials: {', '.join(hidden)} (not read)"] if hidden else []
     return Discovery(trials, src, notes)

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.opencv import cv2
+from tactile_data.streams import is_frame_stream
 
 __all__ = ["ATTENTION", "LABELS", "LOSS", "PHASES", "REPAIR", "Episode", "Frame", "is_frame_stream"]
 
@@ -19,11 +20,6 @@ LABELS = ("stable", "unstable")
 # Report lines end with one of these when data was repaired or lost (the CLI warns about them).
 REPAIR, LOSS = "(repair)", "(loss)"
 ATTENTION = (REPAIR, LOSS)
-
-
-def is_frame_stream(name: str) -> bool:
-    """Tells whether a stream name is a tactile camera (``tactip_<k>``)."""
-    return name.startswith("tactip_") and name[7:].isdigit()
 
 
 class Frame:
@@ -125,10 +121,13 @@ class Episode:
         return [*self.sources, *(["phases"] if self.phases else [])]
 
     def stream(self, name: str) -> pd.DataFrame:
-        """Returns one stream as a DataFrame with a ``t_ns`` column, one row per sample.
+        """Returns one stream as a DataFrame with a ``t_ns`` column, one row per sample (long-form
+        streams, ``joints`` and ``taxels``: one row per joint or pad and sample).
 
         Frame streams have the columns ``t_ns``, ``frame`` and ``image`` (a :class:`Frame`,
-        decoded lazily). ``phases`` has one row per phase.
+        decoded lazily). ``phases`` has one row per phase. A stream read from a file carries the
+        MCAP ``header.frame_id`` of its messages in ``df.attrs["frame_id"]`` (a converter sets it
+        the same way to keep a bag's; absent, the stream's name is used).
 
         Raises:
             KeyError: The episode has no such stream.

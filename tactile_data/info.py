@@ -4,41 +4,56 @@ from __future__ import annotations
 
 from collections import Counter
 from pathlib import Path
-
-import pandas as pd
+from typing import Any
 
 from tactile_data.episode import PHASES, Episode
 from tactile_data.errors import EpisodeFileError
 from tactile_data.formats.episode_record import from_fields
 from tactile_data.formats.mcap_episode import METADATA_NAME, open_mcap
-from tactile_data.formats.parquet_dataset import StreamStats, episode_row, open_dataset
-from tactile_data.formats.ros_messages import IMU_AUX, stream_of_topic
+from tactile_data.formats.parquet_dataset import StreamStats, episode_row, read_episode_rows
 from tactile_data.locate import Located
-from tactile_data.schemas import table_schema
+from tactile_data.streams import find_kind, stream_of_topic
 
 __all__ = ["describe"]
 
 
-def _mcap_row(path: Path) -> dict:
-    """The episode row of an MCAP file: its metadata record, and counts and spans per stream."""
+def _mcap_row(path: Path) -> dict[str, Any]:
+    """The episode row of an MCAP file: its metadata record, and counts and spans per stream
+    (messages of each stream's first topic, one per sample)."""
     stats: dict[str, StreamStats] = {}
     with open_mcap(path, check_all_crcs=True) as reader:
         fields = next((m.metadata for m in reader.iter_metadata() if m.name == METADATA_NAME), {})
         for _, channel, message in reader.iter_messages(log_time_order=False):
             stream = stream_of_topic(channel.topic)
-            if stream and channel.topic != IMU_AUX[0]:
+            kind = find_kind(stream) if stream else None
+            if stream and kind is not None and channel.topic == kind.topics_of(stream)[0].name:
                 stats.setdefault(stream, StreamStats()).add(message.log_time)
         episode = from_fields(fields) if fields else Episode(episode_id=path.stem, source="?")
     return episode_row(episode, stats=stats, mcap_path=path.name)
 
 
-def _streams(row: pd.Series) -> list[tuple[str, int, float | None]]:
-    return [(c[:-6], int(row[c]), row.get(f"{c[:-6]}_rate_hz"))
-            for c in row.index if c.endswith("_count") and not pd.isna(row[c])]
-
-
 def _s(t: float, t0: float) -> str:
     return f"{(t - t0) / 1e9:.2f}"
+
+
+def _text(value: object) -> str:
+    return "-" if value is None else str(value)
+
+
+def _lines(row: dict[str, Any]) -> list[str]:
+    duration = "-" if row["duration_s"] is None else f"{row['duration_s']:.2f}"
+    lines = [f"{row['episode_id']}  source={row['source']}  object={_text(row['object'])}  "
+             f"label={_text(row['label'])}  duration={duration} s"]
+    phases = [p for p in PHASES if row.get(f"{p}_start_ns") is not None]
+    if phases:
+        # the recording may start before its first sample
+        t0 = min(t for t in (row["start_ns"], row[f"{phases[0]}_start_ns"]) if t is not None)
+        spans = "  ".join(f"{p} {_s(row[f'{p}_start_ns'], t0)}-{_s(row[f'{p}_end_ns'], t0)} s" for p in phases)
+        lines.append(f"  phases ({row['phases_method']}): {spans}")
+    for stream in row["streams"]:
+        rate = "" if stream["rate_hz"] is None else f" at {stream['rate_hz']:.1f} Hz"
+        lines.append(f"  {stream['stream']:<14}{stream['count']:>7} samples{rate}")
+    return lines
 
 
 def describe(located: Located) -> tuple[list[str], list[str]]:
@@ -46,12 +61,13 @@ def describe(located: Located) -> tuple[list[str], list[str]]:
     could not be read (one line each; the others are summarised).
 
     Raises:
-        EpisodeFileError: The dataset's ``episodes.parquet`` is truncated or corrupt.
-        OSError: It cannot be opened.
+        EpisodeFileError: The dataset's ``episodes.parquet`` or ``streams.parquet`` is truncated
+            or corrupt.
+        OSError: One of them cannot be opened.
     """
     problems: list[str] = []
     if located.dataset is not None:
-        episodes = open_dataset(located.dataset).episodes
+        rows = read_episode_rows(located.dataset)
         where = f"dataset {located.dataset}"
     else:
         rows = []
@@ -62,26 +78,11 @@ def describe(located: Located) -> tuple[list[str], list[str]]:
                 problems.append(str(error))
             except OSError as error:
                 problems.append(f"{path}: cannot be read ({error.strerror or error})")
-        episodes = pd.DataFrame(rows, columns=table_schema("episodes").names)
         where = f"{len(rows)} MCAP file(s) in {located.root}"
-    lines = [f"{len(episodes)} episodes ({where})"]
-    for _, row in episodes.iterrows():
-        duration = "-" if pd.isna(row["duration_s"]) else f"{row['duration_s']:.2f}"
-        lines.append(f"{row['episode_id']}  source={row['source']}  object={_text(row['object'])}  "
-                     f"label={_text(row['label'])}  duration={duration} s")
-        if not pd.isna(row.get("approach_start_ns")):
-            t0 = min(row["start_ns"], row["approach_start_ns"])  # the recording may start before its first sample
-            spans = "  ".join(f"{p} {_s(row[f'{p}_start_ns'], t0)}-{_s(row[f'{p}_end_ns'], t0)} s" for p in PHASES
-                              if not pd.isna(row[f"{p}_start_ns"]))
-            lines.append(f"  phases ({row['phases_method']}): {spans}")
-        for stream, count, rate in _streams(row):
-            rate_text = "" if rate is None or pd.isna(rate) else f" at {rate:.1f} Hz"
-            lines.append(f"  {stream:<14}{count:>7} samples{rate_text}")
-    labels = Counter(episodes["label"].fillna("unlabelled")) if len(episodes) else Counter()
-    objects = episodes["object"].nunique() if len(episodes) else 0
+    lines = [f"{len(rows)} episodes ({where})"]
+    for row in sorted(rows, key=lambda r: r["episode_id"]):
+        lines += _lines(row)
+    labels = Counter(r["label"] or "unlabelled" for r in rows)
+    objects = len({r["object"] for r in rows if r["object"] is not None})
     lines.append(f"labels: {', '.join(f'{k} {v}' for k, v in sorted(labels.items())) or 'none'}; objects: {objects}")
     return lines, problems
-
-
-def _text(value: object) -> str:
-    return "-" if value is None or pd.isna(value) else str(value)

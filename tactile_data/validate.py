@@ -22,13 +22,23 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from tactile_data.episode import LABELS, PHASES
 from tactile_data.errors import EpisodeFileError
+from tactile_data.formats.dataset_card import CARD_FILE, card_text
 from tactile_data.formats.episode_record import FIELDS
 from tactile_data.formats.mcap_episode import METADATA_NAME, mcap_errors, mcap_size
-from tactile_data.formats.parquet_dataset import EPISODES_FILE, read_episode_rows, read_parquet, table_of_stream
-from tactile_data.formats.ros_messages import LONG_STREAMS, ns_of
+from tactile_data.formats.parquet_dataset import EPISODES_FILE, STREAMS_FILE, read_episode_rows, read_parquet
+from tactile_data.formats.ros_messages import ns_of
 from tactile_data.locate import Located
 from tactile_data.manifest import STATE_DIR, output_problems, read_manifests
-from tactile_data.schemas import msgdef, table_names, table_schema, typestore
+from tactile_data.schemas import msgdef, table_schema, typestore
+from tactile_data.streams import (
+    EPISODE_INFO,
+    KINDS,
+    STREAM_TABLES,
+    find_kind,
+    is_frame_stream,
+    stream_of_topic,
+    table_of_stream,
+)
 
 __all__ = ["convert_output", "validate", "validate_dataset", "validate_mcap", "validate_outputs"]
 
@@ -86,6 +96,7 @@ class _MessageChecks:
     def __init__(self) -> None:
         self.store = typestore()
         self.last: dict[str, int] = defaultdict(lambda: -1)
+        self.last_in_file = -1
         self.bad: dict[str, int] = defaultdict(int)
 
     def add(self, schema: Schema | None, channel: Channel | None, message: Message) -> None:
@@ -103,7 +114,10 @@ class _MessageChecks:
             self.bad[f"{channel.topic}: log_time, publish_time and header.stamp differ"] += 1
         if message.log_time < self.last[channel.topic]:
             self.bad[f"{channel.topic}: messages out of time order"] += 1
+        elif message.log_time < self.last_in_file:
+            self.bad[f"{channel.topic}: messages out of time order with the file's other topics"] += 1
         self.last[channel.topic] = message.log_time
+        self.last_in_file = max(self.last_in_file, message.log_time)
 
     def problems(self, name: str) -> list[str]:
         return [f"{name}: {what} ({count} messages)" for what, count in self.bad.items()]
@@ -119,6 +133,8 @@ class _McapScan:
     metadata: list[dict[str, str]] = field(default_factory=list)
     chunk_indexes: int = 0
     unchecked_chunks: int = 0
+    overlapping_chunks: int = 0
+    chunks_end: int = -1  # the latest message time of the chunks so far
     data_crc: int = 0
     footer: Footer | None = None
     messages: _MessageChecks = field(default_factory=_MessageChecks)
@@ -126,6 +142,8 @@ class _McapScan:
     def add(self, record: McapRecord) -> None:
         if isinstance(record, Chunk):
             self.unchecked_chunks += record.uncompressed_crc == 0
+            self.overlapping_chunks += record.message_start_time < self.chunks_end
+            self.chunks_end = max(self.chunks_end, record.message_end_time)
             for inner in breakup_chunk(record, validate_crc=True):
                 self.add(inner)
         elif isinstance(record, Message):
@@ -195,6 +213,9 @@ def validate_mcap(path: Path, name: str | None = None) -> list[str]:
         problems.append(f"{name}: profile is {scan.profile!r}, not 'ros2'")
     if not scan.chunk_indexes:
         problems.append(f"{name}: no summary with chunk indexes")
+    if scan.overlapping_chunks:
+        problems.append(f"{name}: {scan.overlapping_chunks} chunk(s) overlap earlier ones in time (message order "
+                        "in the file is not time order)")
     problems += _schema_definition_problems(name, scan)
     problems += scan.messages.problems(name)
     if not scan.metadata:
@@ -215,7 +236,24 @@ def _schema_definition_problems(name: str, scan: _McapScan) -> list[str]:
     for channel in scan.channels.values():
         if channel.message_encoding != "cdr":
             problems.append(f"{name}: {channel.topic} is {channel.message_encoding!r}, not cdr")
+        expected = _topic_type(channel.topic)
+        carried = scan.schemas.get(channel.schema_id)
+        if expected is not None and carried is not None and carried.name != expected:
+            problems.append(f"{name}: {channel.topic} carries {carried.name}, not {expected}")
     return problems
+
+
+def _topic_type(topic: str) -> str | None:
+    """The message type that the stream kinds give a topic (``None``: a topic of no kind)."""
+    if topic == EPISODE_INFO.name:
+        return EPISODE_INFO.type
+    for kind in KINDS:
+        stream = stream_of_topic(topic) if kind.frames else kind.name
+        if stream is not None and kind.matches(stream):
+            for t in kind.topics_of(stream):
+                if t.name == topic:
+                    return t.type
+    return None
 
 
 def _metadata_problems(name: str, stem: str, fields: dict[str, str]) -> list[str]:
@@ -264,6 +302,8 @@ def _read_table(path: Path, table: str, where: str) -> tuple[pa.Table | None, li
         data = read_parquet(path)
     except EpisodeFileError as error:
         return None, [f"{where}: {error.problem}"]
+    except FileNotFoundError:
+        return None, [f"{where}: missing (run convert again)"]
     except OSError as error:
         return None, [_unreadable(where, error)]
     problems = _schema_problems(where, table, data.schema)
@@ -281,42 +321,98 @@ def _episode_row_problems(where: str, rows: list[dict[str, Any]]) -> list[str]:
     return problems
 
 
+@dataclass
+class _Held:
+    """What one episode's files of the stream tables hold of one stream."""
+
+    count: int
+    start_ns: int | None
+    end_ns: int | None
+
+
 def _stream_table_problems(where: str, table: str, episode_id: str, data: pa.Table,
-                           counts: dict[tuple[str, str], int]) -> list[str]:
-    """Checks one episode's file of a stream table; records its sample counts per stream."""
+                           held: dict[tuple[str, str], _Held]) -> list[str]:
+    """Checks one episode's file of a stream table; records what it holds of each stream."""
     df = data.to_pandas()
     problems = [f"{where}: holds rows of other episodes"] if set(df["episode_id"]) - {episode_id} else []
-    for camera, part in df.groupby("camera") if table == "frames" else [(None, df)]:
-        stream = table if camera is None else f"tactip_{camera}"
-        if np.any(np.diff(part["t_ns"].to_numpy()) < 0):
+    kind = next(k for k in KINDS if k.table == table)
+    for stream, part in df.groupby("stream", sort=True) if kind.frames else [(table, df)]:
+        stream = str(stream)
+        if kind.frames and not is_frame_stream(stream):
+            problems.append(f"{where}: {stream!r} in column stream is not a frame stream (tactip_<k>)")
+            continue
+        t = part["t_ns"].to_numpy()
+        if np.any(np.diff(t) < 0):
             problems.append(f"{where}: {stream} t_ns is not sorted")
-        counts[episode_id, stream] = part["t_ns"].nunique() if table in LONG_STREAMS else len(part)
-    sizes = df["pixels"].map(len, na_action="ignore").to_numpy() if table == "frames" else None
+        count = part["t_ns"].nunique() if kind.sample_key else len(part)
+        held[episode_id, stream] = _Held(count, int(t.min()) if len(t) else None, int(t.max()) if len(t) else None)
+    sizes = df["image"].map(len, na_action="ignore").to_numpy() if table == "frames" else None
     if sizes is not None and np.any(sizes != df["height"].to_numpy() * df["width"].to_numpy()):
-        problems.append(f"{where}: pixels do not match height x width")
+        problems.append(f"{where}: image sizes do not match height x width")
     return problems
 
 
-def _count_problems(where: str, rows: list[dict[str, Any]], counts: dict[tuple[str, str], int],
-                    unread: set[tuple[str, str]], prefix: str) -> list[str]:
-    """Compares the sample counts that episode rows list with those the stream tables hold
-    (``prefix``: how problems name the dataset folder)."""
+def _streams_problems(where: str, rows: list[dict[str, Any]], ids: set[str] | None) -> list[str]:
+    """Checks the rows of ``streams.parquet`` on their own (``ids``: the episodes table's, if read)."""
     problems = []
+    seen: set[tuple[str, str]] = set()
     for row in rows:
-        for column, listed in row.items():
-            stream = column.removesuffix("_count")
-            if stream == column or listed is None or (row["episode_id"], table_of_stream(stream)) in unread:
-                continue
-            held = counts.get((row["episode_id"], stream), 0)
-            if held != listed:
-                problems.append(f"{where}: {row['episode_id']} lists {listed} {stream} samples, "
-                                f"{prefix}{table_of_stream(stream)}/ holds {held}")
+        at = f"{where}: {row['episode_id']} {row['stream']}"
+        kind = find_kind(row["stream"])
+        if (row["episode_id"], row["stream"]) in seen:
+            problems.append(f"{at}: listed twice")
+        seen.add((row["episode_id"], row["stream"]))
+        if kind is None or kind.table is None:
+            problems.append(f"{at}: not a stream name (tactip_<k>, imu, displacement, joints, taxels)")
+        elif row["kind"] != kind.name:
+            problems.append(f"{at}: kind is {row['kind']!r}, not {kind.name!r}")
+        if ids is not None and row["episode_id"] not in ids:
+            problems.append(f"{at}: episode {row['episode_id']} is not in {EPISODES_FILE}")
     return problems
+
+
+def _count_problems(where: str, listed: list[dict[str, Any]], held: dict[tuple[str, str], _Held],
+                    unread: set[tuple[str, str]], prefix: str) -> list[str]:
+    """Compares the streams that ``streams.parquet`` lists with what the stream tables hold, both
+    ways (``prefix``: how problems name the dataset folder)."""
+    problems = []
+    listing = {(r["episode_id"], r["stream"]): r for r in listed}
+    for (episode_id, stream), row in sorted(listing.items()):
+        kind = find_kind(stream)
+        if kind is None or kind.table is None or (episode_id, kind.table) in unread:
+            continue
+        have = held.get((episode_id, stream), _Held(0, None, None))
+        table = f"{prefix}{kind.table}/{episode_id}.parquet"
+        if have.count != row["count"]:
+            problems.append(f"{where}: {episode_id} lists {row['count']} {stream} samples, {table} holds {have.count}")
+        elif (have.start_ns, have.end_ns) != (row["start_ns"], row["end_ns"]):
+            problems.append(f"{where}: {episode_id} {stream} spans {row['start_ns']}..{row['end_ns']}, {table} holds "
+                            f"{have.start_ns}..{have.end_ns}")
+    for episode_id, stream in sorted(held.keys() - listing.keys()):
+        table = f"{prefix}{table_of_stream(stream)}/{episode_id}.parquet"
+        problems.append(f"{table}: holds {held[episode_id, stream].count} {stream} samples of {episode_id}, "
+                        f"which {where} does not list")
+    return problems
+
+
+def _card_problems(root: Path, base: Path, rows: list[dict[str, Any]]) -> list[str]:
+    where = _relative(root / CARD_FILE, base)
+    try:
+        text = (root / CARD_FILE).read_bytes()
+    except FileNotFoundError:
+        return [f"{where}: missing (the dataset card; run convert again)"]
+    except OSError as error:
+        return [_unreadable(where, error)]
+    if text != card_text(rows).encode():
+        return [f"{where}: differs from the card of this dataset's tables (changed or corrupt; convert writes "
+                "it again)"]
+    return []
 
 
 def validate_dataset(root: Path, base: Path | None = None) -> list[str]:
     """Checks a Parquet dataset: that every file reads whole (page checksums included), every
-    table against its layout, keys, sample counts and phases.
+    table against its layout, keys, the streams that ``streams.parquet`` lists against what the
+    stream tables hold (sample counts and time spans, both ways), phases, and the dataset card.
 
     Args:
         root: The ``dataset/`` folder.
@@ -326,12 +422,18 @@ def validate_dataset(root: Path, base: Path | None = None) -> list[str]:
     where = _relative(root / EPISODES_FILE, base)
     episodes, problems = _read_table(root / EPISODES_FILE, "episodes", where)
     rows = episodes.to_pylist() if episodes is not None else None
-    ids = {r["episode_id"] for r in rows} if rows is not None else set()
+    ids = {r["episode_id"] for r in rows} if rows is not None else None
     if rows is not None:
         problems += _episode_row_problems(where, rows)
-    counts: dict[tuple[str, str], int] = {}
+    streams_where = _relative(root / STREAMS_FILE, base)
+    streams, streams_problems = _read_table(root / STREAMS_FILE, "streams", streams_where)
+    problems += streams_problems
+    listed = streams.to_pylist() if streams is not None else None
+    if listed is not None:
+        problems += _streams_problems(streams_where, listed, ids)
+    held: dict[tuple[str, str], _Held] = {}
     unread: set[tuple[str, str]] = set()
-    for table in table_names()[1:]:
+    for table in STREAM_TABLES:
         for path in sorted(p for p in (root / table).glob("*.parquet") if not p.name.startswith(".")):
             at = _relative(path, base)
             data, table_problems = _read_table(path, table, at)
@@ -339,12 +441,17 @@ def validate_dataset(root: Path, base: Path | None = None) -> list[str]:
             if data is None:
                 unread.add((path.stem, table))
                 continue
-            problems += _stream_table_problems(at, table, path.stem, data, counts)
-            if rows is not None and path.stem not in ids:
+            problems += _stream_table_problems(at, table, path.stem, data, held)
+            if ids is not None and path.stem not in ids:
                 problems.append(f"{at}: episode {path.stem} is not in {EPISODES_FILE}")
-    if rows is not None:
+    if listed is not None:
         prefix = "" if root == base else f"{_relative(root, base)}/"
-        problems += _count_problems(where, rows, counts, unread, prefix)
+        problems += _count_problems(streams_where, listed, held, unread, prefix)
+    if rows is not None and listed is not None:
+        by_episode: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for row in listed:
+            by_episode[row["episode_id"]].append({k: v for k, v in row.items() if k != "episode_id"})
+        problems += _card_problems(root, base, [{**r, "streams": by_episode.get(r["episode_id"], [])} for r in rows])
     return problems
 
 
@@ -352,7 +459,7 @@ def validate_dataset(root: Path, base: Path | None = None) -> list[str]:
 
 def _episode_files(out: Path) -> Iterable[Path]:
     """The per-episode files of a convert output: ``episodes/*.mcap`` and ``dataset/<table>/*.parquet``."""
-    folders = [(out / "episodes", "*.mcap"), *((out / "dataset" / t, "*.parquet") for t in table_names()[1:])]
+    folders = [(out / "episodes", "*.mcap"), *((out / "dataset" / t, "*.parquet") for t in STREAM_TABLES)]
     return sorted(p for folder, pattern in folders for p in folder.glob(pattern) if not p.name.startswith("."))
 
 
@@ -380,11 +487,11 @@ def _episode_table_problems(out: Path, manifests: list[dict[str, Any]], unreadab
     """Compares ``dataset/episodes.parquet`` with the rows that the manifests of its episodes record."""
     where = f"dataset/{EPISODES_FILE}"
     expected = {m["episode_id"]: m["row"] for m in manifests if "parquet" in m["formats"]}
+    if not (out / "dataset" / EPISODES_FILE).exists():
+        return [f"{where}: missing (the manifests list {len(expected)} episodes in Parquet)"] if expected else []
     try:
         actual = {row["episode_id"]: row for row in read_episode_rows(out / "dataset")}
-    except FileNotFoundError:
-        return [f"{where}: missing (the manifests list {len(expected)} episodes in Parquet)"] if expected else []
-    except (OSError, ValueError):  # unreadable: validate_dataset reports it
+    except (OSError, ValueError):  # unreadable or missing streams.parquet: validate_dataset reports it
         return []
     columns = table_schema("episodes").names
     problems = []
@@ -397,6 +504,9 @@ def _episode_table_problems(out: Path, manifests: list[dict[str, Any]], unreadab
         differ = [c for c in columns if not _same(actual[episode_id].get(c), expected[episode_id].get(c))]
         if differ:
             problems.append(f"{where}: the row of {episode_id} differs from its manifest in {', '.join(differ)}")
+        if actual[episode_id]["streams"] != expected[episode_id].get("streams"):
+            problems.append(f"dataset/{STREAMS_FILE}: the streams of {episode_id} differ from its manifest "
+                            "(run convert again)")
     return problems
 
 

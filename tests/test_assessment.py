@@ -77,3 +77,13 @@ def test_q_needs_one_reading_per_finger():
         grasp_quality([1.0, 2.0], [1.0])
     with pytest.raises(ValueError, match="finite"):
         grasp_quality([math.nan], [1.0])
+
+
+def test_a_stable_grasp_is_above_the_threshold_at_the_closing_and_still_at_the_end():
+    p = AssessmentParams()
+    assert p.stable_grasp(0.9, 0.7)
+    assert not p.stable_grasp(0.9, 0.5)  # slipped in the lift-and-swing
+    assert not p.stable_grasp(0.5, 0.9)  # weak when the closing ended: not *still* above
+    assert not p.stable_grasp(0.6, 0.9)  # at the threshold is not above it
+    assert p.stable_grasp(None, 0.7) and not p.stable_grasp(None, 0.5)  # no closing found: q_final decides
+    assert p.stable_grasp(math.nan, 0.7) and not p.stable_grasp(math.nan, 0.5)  # NaN: not found either

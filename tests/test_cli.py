@@ -7,12 +7,18 @@ import os
 import shutil
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 import tactile_data as td
 from tactile_data.cli import build_parser, main
+from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, TrialError, read_csv, read_times, set_phases
+from tactile_data.episode import Episode
+from tactile_data.formats.episode_writer import EpisodeWriter
+from tactile_data.phases import Signals
 
 
 @pytest.fixture(scope="module")
@@ -294,3 +300,115 @@ def test_annotation_files_that_cannot_be_used_are_one_line_and_exit_2(out, tmp_p
     assert main(["annotate", str(out / "out"), "--from", str(path)]) == 2
     [line] = capsys.readouterr().err.splitlines()
     assert line.startswith(f"error: {path}: ") and message in line
+
+
+# --- a new source, written as the README's "Adding a sensor" says ---------------------------------
+
+class Gauge:
+    """A one-cell force gauge: a trial is ``gauge.csv`` (``t_ns,force``, N), stored as a 1x1 taxel
+    pad; phases from the force alone (contact onset, then closing stopped + the settle time)."""
+
+    SOURCE = "gauge"
+    EXPECTS = "gauge.csv"
+    SYNTH = SynthSpec(unit="sample", total=lambda episodes, options: episodes * GAUGE_SAMPLES)
+
+    def detect(self, trial_dir: Path) -> float:
+        return (trial_dir / "gauge.csv").is_file()
+
+    def convert_trial(self, trial: Trial, writer: EpisodeWriter, *, size: int = 256,
+                      options: ConvertOptions | None = None) -> Episode:
+        rel = trial.rel("gauge.csv")
+        table = read_csv(trial.path / "gauge.csv", rel)
+        if table is None or "force" not in table:
+            raise TrialError(f"{rel}: needs a force column")
+        t_ns, force = read_times(table, rel), table["force"].to_numpy(float)
+        cells = list(force[:, None].astype(np.float32))  # one 1x1 pad per sample
+        writer.add_stream("taxels", pd.DataFrame({"t_ns": t_ns, "pad": "gauge", "rows": np.int16(1),
+                                                  "cols": np.int16(1), "values": cells}))
+        episode = Episode(episode_id=trial.episode_id, source=self.SOURCE, object=trial.object, label=trial.label,
+                          meta=dict(trial.meta), report=[f"gauge.csv: {len(t_ns)} samples"])
+        set_phases(episode, trial, Signals(int(t_ns[0]), int(t_ns[-1]), contact=(t_ns, force)))
+        return episode
+
+    def phase_signals(self, episode: Episode) -> Signals:
+        taxels = episode.stream("taxels")
+        t_ns = taxels["t_ns"].to_numpy(np.int64)
+        force = np.array([values[0] for values in taxels["values"]], float)
+        return Signals(int(t_ns[0]), int(t_ns[-1]), contact=(t_ns, force))
+
+
+GAUGE_SAMPLES = 300  # 3 s at 100 Hz
+
+
+def synth_gauge_session(out: Path, *, episodes: int = 2, seed: int = 0, progress=None, duration_s: float = 3.0) -> dict:
+    """The gauge's synthesiser: the force rises from 1 s to 1.5 s, to 5 N (held) or 1 N (slipped)."""
+    rng = np.random.default_rng(seed)
+    trials = {}
+    for k in range(episodes):
+        trial = out / f"trial_{k:03d}"
+        trial.mkdir(parents=True)
+        s = np.arange(GAUGE_SAMPLES) / 100
+        label = "stable" if k % 2 == 0 else "unstable"
+        force = np.clip((s - 1.0) / 0.5, 0, 1) * (5.0 if label == "stable" else 1.0) + rng.normal(0, 0.01, s.size)
+        t_ns = 1_700_000_000_000_000_000 + k * 10**11 + (s * 1e9).astype(np.int64)
+        pd.DataFrame({"t_ns": t_ns, "force": force}).to_csv(trial / "gauge.csv", index=False)
+        (trial / "trial.json").write_text(json.dumps({"label": label, "object": f"box{k % 2}"}))
+        trials[trial.name] = {"label": label, "grasp_start_ns": int(t_ns[100])}
+        if progress is not None:
+            progress(GAUGE_SAMPLES)
+    truth = {"source": "gauge", "trials": trials}
+    (out / "ground_truth.json").write_text(json.dumps(truth))
+    return truth
+
+
+def test_a_new_source_works_in_synth_convert_annotate_and_info(tmp_path, monkeypatch, capsys):
+    from tactile_data.converters import SOURCES, TrialSource
+    from tactile_data.synth import SYNTHESISERS
+
+    gauge = Gauge()
+    assert isinstance(gauge, TrialSource)
+    monkeypatch.setitem(SOURCES, "gauge", gauge)
+    monkeypatch.setitem(SYNTHESISERS, "gauge", synth_gauge_session)
+    raw, out = tmp_path / "raw", tmp_path / "out"
+    assert main(["synth", str(raw), "--source", "gauge", "--episodes", "3", "--quiet"]) == 0
+    assert "wrote 3 gauge trials" in capsys.readouterr().out
+    assert main(["convert", str(raw), str(out), "--source", "gauge", "--quiet"]) == 0
+    assert main(["convert", str(raw), str(tmp_path / "auto"), "--quiet"]) == 0  # detected among all sources
+    truth = json.loads((raw / "ground_truth.json").read_text())["trials"]
+    dataset = td.open_dataset(out / "dataset")
+    for trial, expected in truth.items():
+        episode = dataset.episode(trial)
+        assert (episode.source, episode.label, episode.phases_method) == ("gauge", expected["label"], "auto")
+        assert abs(episode.phases["grasp"][0] - expected["grasp_start_ns"]) < 50_000_000  # the contact onset
+    converted = {trial: dataset.episode(trial).phases for trial in truth}
+    capsys.readouterr()
+    assert main(["annotate", str(out), "--quiet"]) == 0
+    assert capsys.readouterr().out == "annotated 3 episode(s) with automatic phases\n"
+    assert {trial: td.read_episode(out / "episodes" / f"{trial}.mcap").phases for trial in truth} == converted
+    assert main(["info", str(out), "--quiet"]) == 0
+    info = capsys.readouterr().out
+    assert "trial_000  source=gauge  object=box0  label=stable" in info and "phases (auto)" in info
+    assert main(["validate", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    (raw / "trial_001" / "gauge.csv").unlink()
+    assert main(["convert", str(raw), str(tmp_path / "again"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "trial_001: not a trial of any known source (exo needs tactip_0" in err and "; gauge gauge.csv)" in err
+
+
+def test_synth_choices_storages_and_progress_come_from_the_sources(tmp_path, capsys):
+    from tactile_data.converters import FILE_SOURCES, SOURCES, TableSource, TrialSource, synth_sources
+
+    assert all(isinstance(source, TrialSource) for source in SOURCES.values())
+    assert all(isinstance(source, TableSource) for source in FILE_SOURCES.values())
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["synth", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--source {exo,barrett,robotiq}" in text and "--storage {ros1,ros2,mcap,csv}" in text
+    assert "barrett: ros1, ros2, mcap, csv (default ros1); robotiq: csv, mcap (default csv)" in text
+    assert synth_sources()["barrett"].storages == ("ros1", "ros2", "mcap", "csv")
+    assert synth_sources()["exo"].progress_total(2, {"duration_s": 3.0}) == 2 * 2 * 90  # two cameras at 30 fps
+    assert synth_sources()["robotiq"].progress_total(2, {}) is None
+    assert main(["synth", str(tmp_path / "r"), "--source", "barrett", "--width", "160"]) == 2
+    assert capsys.readouterr().err == ("error: --width and --height set the tactile video size: only for "
+                                       "--source exo\n")

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import sys
+import threading
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +15,7 @@ import pandas as pd
 import pytest
 
 import tactile_data as td
+import tactile_data.convert as convert_module
 from conftest import real_folder
 from tactile_data.convert import InputError, convert
 from tactile_data.locate import locate
@@ -43,14 +48,16 @@ def converted(session, tmp_path_factory) -> Path:
 
 def test_every_trial_becomes_a_valid_episode(session, converted):
     truth = json.loads((session / "ground_truth.json").read_text())["trials"]
-    episodes = td.open_dataset(converted).episodes.set_index("episode_id")
+    dataset = td.open_dataset(converted)
+    episodes = dataset.episodes.set_index("episode_id")
+    streams = dataset.streams.set_index(["episode_id", "stream"])
     assert sorted(episodes.index) == sorted(truth)
     assert validate(locate(converted)) == []
     for episode_id, gt in truth.items():
         row = episodes.loc[episode_id]
         assert (row["label"], row["object"]) == (gt["label"], gt["object"])
-        assert row["tactip_0_count"] == row["tactip_1_count"] == 90
-        assert row["imu_rate_hz"] == pytest.approx(100, rel=0.02)
+        assert streams.loc[(episode_id, "tactip_0"), "count"] == streams.loc[(episode_id, "tactip_1"), "count"] == 90
+        assert streams.loc[(episode_id, "imu"), "rate_hz"] == pytest.approx(100, rel=0.02)
         assert (converted / row["mcap_path"]).exists()
 
 
@@ -205,9 +212,9 @@ def test_real_gelsight_video_and_witmotion_text_convert(tmp_path):
     (trial / "trial.json").write_text(json.dumps({"start_time_ns": 1_657_000_000_000_000_000, "imu_rate_hz": 10}))
     summary = convert(trial, tmp_path / "out")
     assert not summary.failed, summary.failed[0].error
-    row = td.open_dataset(tmp_path / "out").episodes.iloc[0]
-    assert row["tactip_0_count"] == 38 and row["tactip_0_rate_hz"] == pytest.approx(25.0)
-    assert row["imu_count"] > 50 and row["imu_rate_hz"] == pytest.approx(10.0)
+    row = td.open_dataset(tmp_path / "out").streams.set_index("stream")
+    assert row.loc["tactip_0", "count"] == 38 and row.loc["tactip_0", "rate_hz"] == pytest.approx(25.0)
+    assert row.loc["imu", "count"] > 50 and row.loc["imu", "rate_hz"] == pytest.approx(10.0)
     assert validate(locate(tmp_path / "out")) == []
 
 
@@ -282,7 +289,8 @@ def test_an_interrupt_in_a_later_trial_keeps_the_dataset_consistent(raw, tmp_pat
     with pytest.raises(KeyboardInterrupt):
         convert(raw, out, overwrite=True)
     assert validate(locate(out)) == []
-    assert td.open_dataset(out).episodes.set_index("episode_id").loc["trial_000", "displacement_count"] == 280
+    assert td.open_dataset(out).streams.set_index(["episode_id", "stream"]).loc[
+        ("trial_000", "displacement"), "count"] == 280
 
 
 def test_formats_can_be_added_later(raw, tmp_path):
@@ -319,7 +327,70 @@ def test_mkv_video_and_seconds_columns(raw, tmp_path):
     pd.DataFrame({"t_s": log["t_ns"] / 1e9, "mm": log["mm"]}).to_csv(trial / "displacement.csv", index=False)
     summary = convert(trial, tmp_path / "out")
     assert not summary.failed, summary.failed[0].error
-    row = td.open_dataset(tmp_path / "out").episodes.iloc[0]
-    assert row["tactip_0_count"] == 90
-    assert row["displacement_count"] == len(log)
-    assert abs(row["displacement_rate_hz"] - 100) < 2
+    row = td.open_dataset(tmp_path / "out").streams.set_index("stream")
+    assert row.loc["tactip_0", "count"] == 90
+    assert row.loc["displacement", "count"] == len(log)
+    assert abs(row.loc["displacement", "rate_hz"] - 100) < 2
+
+
+# --- the re-encode path's encoder thread; the process pool's workers ---------------------------
+
+
+def test_an_encoder_thread_error_fails_the_trial_with_its_message_and_stops_the_thread(tmp_path, monkeypatch):
+    from tactile_data.converters import video
+
+    synth_exo_session(tmp_path / "raw", episodes=2, seed=6, width=64, height=36, duration_s=2.0, codec="mp4v")
+    real = video._encode
+
+    def encode(image: np.ndarray, size: int) -> tuple[bytes, np.ndarray] | None:
+        if threading.current_thread().name.startswith(f"{video.ENCODER_THREAD} tactip_1.mp4"):
+            raise MemoryError("no memory for the JPEG encoder")
+        return real(image, size)
+
+    monkeypatch.setattr(video, "_encode", encode)
+    summary = convert(tmp_path / "raw", tmp_path / "out")
+    assert [(r.episode_id, r.status, r.error) for r in summary.results] == [
+        (f"trial_00{k}", "failed", f"trial_00{k}: MemoryError: no memory for the JPEG encoder") for k in (0, 1)]
+    assert [t.name for t in threading.enumerate() if t.name.startswith(video.ENCODER_THREAD)] == []
+    assert not list((tmp_path / "out").rglob(".~td.*"))
+
+
+def first_trial_in_a_worker(job: convert_module.TrialJob) -> tuple[str | None, list[str], str | None]:
+    """Converts a trial in a pool worker; returns its error, the modules it imported, and the
+    warm-up variable as the worker sees it."""
+    before = set(sys.modules)
+    result = convert_module.convert_one(job)
+    return result.error, sorted(set(sys.modules) - before), os.environ.get(convert_module.WARM_UP_VARIABLE)
+
+
+def test_pool_workers_start_warm_and_the_warm_up_leaves_no_trace(session, tmp_path):
+    context = convert_module._pool_context()
+    if context.get_start_method() != "forkserver":
+        pytest.skip("workers are forked from this process itself")
+    assert convert_module.WARM_UP_VARIABLE not in os.environ
+    (tmp_path / "out").mkdir()
+    job = convert_module.TrialJob(session / "trial_000", "exo", tmp_path / "out", ("mcap", "parquet"), True, False,
+                                  256, {})
+    with ProcessPoolExecutor(1, mp_context=context, initializer=convert_module._init_worker,
+                             initargs=(os.getpid(),)) as pool:
+        error, imported, variable = pool.submit(first_trial_in_a_worker, job).result()
+    assert error is None
+    assert imported == []  # the forkserver imported and built it all before forking the worker
+    assert variable is None
+
+
+def test_the_warm_up_converts_in_a_temporary_folder_it_removes_and_never_fails(tmp_path, monkeypatch):
+    monkeypatch.setattr(convert_module.tempfile, "tempdir", str(tmp_path))
+    converted = []
+    real = convert_module.convert_one
+    monkeypatch.setattr(convert_module, "convert_one", lambda job: converted.append(real(job)))
+    convert_module._warm_up()
+    assert [r.status for r in converted] == ["converted"]
+    assert list(tmp_path.iterdir()) == []
+
+    def fail(job: convert_module.TrialJob) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(convert_module, "convert_one", fail)
+    convert_module._warm_up()  # nothing raised: a worker is only colder
+    assert list(tmp_path.iterdir()) == []

@@ -288,6 +288,36 @@ def test_signals_stop_promptly_and_workers_die_with_their_parent(long_session, t
         assert validate(locate(out)) == []
 
 
+@pytest.fixture(scope="module")
+def long_mpeg4_session(tmp_path_factory) -> Path:
+    raw = tmp_path_factory.mktemp("long-mp4v")
+    synth_exo_session(raw, episodes=6, seed=3, width=320, height=180, duration_s=3.0, codec="mp4v")
+    return raw
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_signals_stop_a_reencoding_conversion_promptly(long_mpeg4_session, tmp_path, signum, code):
+    """In one process, a JPEG encoder thread per video: the signal still ends it at once, cleanly."""
+    out = tmp_path / "out"
+    process = subprocess.Popen([*CLI, "convert", str(long_mpeg4_session), str(out), "--jobs", "1", "--quiet"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               env={**os.environ, "PYTHONWARNINGS": "default"})
+    deadline = time.monotonic() + 60
+    while not list((out / ".tactile-data").glob("*.json")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.05)  # into the next trial's frames
+    sent = time.monotonic()
+    process.send_signal(signum)
+    _, stderr = process.communicate(timeout=30)
+    assert process.returncode == code
+    assert time.monotonic() - sent < 5
+    expected = "error: terminated" if signum == signal.SIGTERM else "error: interrupted"
+    assert stderr.strip().splitlines() == [expected]
+    assert 1 <= len(list((out / ".tactile-data").glob("*.json"))) < 6
+    assert not [p for p in out.rglob(".~td.*")]
+    assert validate(locate(out)) == []
+
+
 def test_the_manifest_lists_every_output_with_its_size(out):
     manifest = json.loads(manifest_path(out, "trial_000").read_text())
     assert set(manifest["outputs"]) == {"episodes/trial_000.mcap", *(f"dataset/{t}/trial_000.parquet"

@@ -145,3 +145,22 @@ def test_a_foreign_episode_file_is_reported_with_what_to_do(out, tmp_path, episo
     problems = validate(locate(out))
     assert problems == ["episodes/foreign.mcap: not listed in any manifest: not written by convert into this output "
                         "(remove it), or left by an interrupted run (run convert again)"]
+
+
+def test_a_missing_streams_table_is_reported(out):
+    (out / "dataset" / "streams.parquet").unlink()
+    assert "dataset/streams.parquet: missing (run convert again)" in validate(locate(out))
+
+
+def test_a_streams_table_that_disagrees_with_the_stream_tables_is_reported(out):
+    from tactile_data.formats.parquet_dataset import read_episode_rows
+
+    rows = read_episode_rows(out / "dataset")
+    rows[0]["streams"][0]["count"] += 1  # tactip_0 of trial_042
+    rows[1]["streams"] = [s for s in rows[1]["streams"] if s["stream"] != "imu"]
+    write_episodes_table(out / "dataset", rows)
+    problems = validate_dataset(out / "dataset")
+    assert "streams.parquet: trial_042 lists 13 tactip_0 samples, frames/trial_042.parquet holds 12" in problems
+    assert "imu/trial_043.parquet: holds 50 imu samples of trial_043, which streams.parquet does not list" in problems
+    assert "dataset/streams.parquet: the streams of trial_043 differ from its manifest (run convert again)" in (
+        validate(locate(out)))

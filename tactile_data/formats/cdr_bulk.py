@@ -72,15 +72,17 @@ class Template:
         return [row.tobytes() for row in out]
 
 
-def joint_state_template(frame_id: str, names: Sequence[str]) -> Template:
-    """``sensor_msgs/msg/JointState`` with these joints, position, velocity and effort each."""
+def joint_state_template(frame_id: str, names: Sequence[str],
+                         fields: Sequence[str] = ("position", "velocity", "effort")) -> Template:
+    """``sensor_msgs/msg/JointState`` with these joints; of position, velocity and effort, those
+    in ``fields`` hold a value per joint, the others are empty (not measured)."""
     template = Template()
     template.header(frame_id)
     template.uint(len(names), 4)
     for name in names:
         template.string(name)
     for field in ("position", "velocity", "effort"):
-        template.array(field, "<f8", len(names))
+        template.array(field, "<f8", len(names) if field in fields else 0)
     return template
 
 

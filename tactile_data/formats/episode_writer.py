@@ -1,33 +1,43 @@
 """Writes one episode to MCAP and/or Parquet as its samples arrive.
 
 Sample streams (IMU, displacement, joints, taxels) are handed over whole; frames one at a time,
-so a video is never held in memory. MCAP messages go out in time order: buffered sample-stream
-messages are interleaved with the frames as they come. Whole streams are written to Parquet on a
-background thread (pyarrow encodes and compresses without the GIL) while MCAP is written.
+so a video is never held in memory: their messages wait, serialised, in an unlinked temporary
+file. The MCAP file's messages are written when the episode is complete, all in time order: the
+episode info first, the phases at their start times, the samples and frames between them (so
+chunks never overlap in time). Whole streams are written to Parquet on a background thread
+(pyarrow encodes and compresses without the GIL).
+
+What a stream kind is (its table, topics, messages) comes from :mod:`tactile_data.streams`.
 """
 
 from __future__ import annotations
 
-from collections import deque
-from collections.abc import Iterable
+import errno
+import heapq
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass
-from operator import itemgetter
+from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import pandas as pd
 
-from tactile_data.atomic import Stage
-from tactile_data.episode import Episode, is_frame_stream
+from tactile_data.atomic import DiskFull, Stage
+from tactile_data.episode import Episode
 from tactile_data.formats.mcap_episode import McapEpisodeWriter
-from tactile_data.formats.parquet_dataset import StreamStats, StreamTableWriter, episode_row, table_of_stream
-from tactile_data.formats.ros_messages import LONG_STREAMS, Message, frame_message, stream_messages
+from tactile_data.formats.parquet_dataset import StreamStats, StreamTableWriter, episode_row
+from tactile_data.formats.ros_messages import Message, episode_messages, frame_message
 from tactile_data.frames import DEFAULT_SIZE, preprocess
 from tactile_data.opencv import cv2
+from tactile_data.schemas import typestore
+from tactile_data.streams import is_frame_stream, kind_of, sort_streams
 
 __all__ = ["FORMATS", "EpisodeWriter", "FrameRecord", "fill_writer", "mcap_path_of", "write_episode"]
 
@@ -36,17 +46,66 @@ FORMATS = ("mcap", "parquet")
 
 @dataclass(frozen=True)
 class FrameRecord:
-    """One tactile frame on its way out: JPEG for MCAP, preprocessed pixels for Parquet."""
+    """One tactile frame on its way out: JPEG for MCAP, the ML-ready image for Parquet.
+
+    Attributes:
+        stream: ``tactip_<k>``.
+        index: The frame's index in its video.
+        t_ns: Its time.
+        jpeg: The JPEG bytes (MCAP).
+        image: The ML-ready ``size`` x ``size`` grayscale uint8 image (Parquet's ``image``).
+    """
 
     stream: str
     index: int
     t_ns: int
     jpeg: bytes
-    pixels: np.ndarray
+    image: np.ndarray
+
+    @property
+    def pixels(self) -> np.ndarray:
+        """The former name of :attr:`image`."""
+        return self.image
 
 
 class Unfinished(Exception):
     """An episode writer left without :meth:`EpisodeWriter.finish` (its files are dropped)."""
+
+
+class _FrameSpool:
+    """Serialised frame messages in an unlinked temporary file (gone however the process ends),
+    with their times in memory, until they are written in time order."""
+
+    def __init__(self, folder: Path, target: Path) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        self.target = target
+        self._file: BinaryIO = tempfile.TemporaryFile(dir=folder)
+        self._index: list[tuple[int, int, str, str, int | None, int, int]] = []  # t, n, topic, type, seq, at, size
+        self._size = 0
+
+    def add(self, message: Message) -> None:
+        data = typestore().serialize_cdr(message.data, message.type)
+        try:
+            self._file.write(data)
+        except OSError as error:
+            if error.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
+            free = shutil.disk_usage(self.target.parent).free / 1e6
+            raise DiskFull(errno.ENOSPC, f"out of disk space writing {self.target} ({self._size / 1e6:.1f} MB of "
+                                         f"frames held for it, {free:.1f} MB free)") from None
+        self._index.append((message.t_ns, len(self._index), message.topic, message.type, message.sequence,
+                            self._size, len(data)))
+        self._size += len(data)
+
+    def messages(self) -> Iterator[Message]:
+        """The frames in time order (in the order added where times are equal)."""
+        self._file.flush()
+        fd = self._file.fileno()
+        for t_ns, _, topic, typename, sequence, at, size in sorted(self._index):
+            yield Message(t_ns, topic, typename, os.pread(fd, size, at), sequence)
+
+    def close(self) -> None:
+        self._file.close()
 
 
 def mcap_path_of(out: Path, episode_id: str) -> Path:
@@ -61,7 +120,10 @@ class EpisodeWriter:
     Args:
         out: The convert output folder (``episodes/`` and ``dataset/`` go under it).
         episode_id: The episode's id.
-        formats: Any of ``"mcap"``, ``"parquet"``.
+        formats: Any of ``"mcap"``, ``"parquet"`` (none: the writer only counts).
+
+    Attributes:
+        stats: Stream name -> its count, time span and frame id, as added so far.
     """
 
     def __init__(self, out: Path, episode_id: str, formats: Iterable[str]) -> None:
@@ -70,15 +132,16 @@ class EpisodeWriter:
         self.stats: dict[str, StreamStats] = {}
         self.stage = Stage()
         self._stack = ExitStack()
-        self._mcap = (
-            self._stack.enter_context(McapEpisodeWriter(mcap_path_of(out, episode_id), stage=self.stage))
-            if "mcap" in self.formats else None
-        )
+        mcap_path = mcap_path_of(out, episode_id)
+        self._mcap = (self._stack.enter_context(McapEpisodeWriter(mcap_path, stage=self.stage))
+                      if "mcap" in self.formats else None)
+        self._spool = _FrameSpool(mcap_path.parent, mcap_path) if self._mcap is not None else None
+        if self._spool is not None:
+            self._stack.callback(self._spool.close)
         self._tables: dict[str, StreamTableWriter] = {}
         self._background = ThreadPoolExecutor(1, thread_name_prefix="parquet") if "parquet" in self.formats else None
         self._written: list[Future[None]] = []  # the background writes of whole streams
-        self._pending: deque[Message] = deque()  # sample-stream messages not yet written, by time
-        self._sorted = True
+        self._pending: list[Message] = []  # sample-stream messages, written with the frames at the end
         self._prepared = False
 
     def __enter__(self) -> EpisodeWriter:
@@ -103,49 +166,50 @@ class EpisodeWriter:
             self._stack.__exit__(kind, value, tb)
 
     def _table(self, stream: str) -> StreamTableWriter:
-        table = table_of_stream(stream)
+        table = kind_of(stream).table
+        assert table is not None  # episode-level streams are refused before
         if table not in self._tables:
             self._tables[table] = StreamTableWriter(self.dataset, table, self.episode_id, stage=self.stage)
             self._stack.enter_context(self._tables[table])
         return self._tables[table]
 
-    def add_stream(self, stream: str, df: pd.DataFrame) -> None:
-        """Adds a whole sample stream (a DataFrame of its table's columns, sorted by ``t_ns``;
-        long-form streams have one row per joint or pad and sample). The DataFrame must not be
-        changed afterwards: it is written in the background."""
+    def add_stream(self, stream: str, df: pd.DataFrame, *, frame_id: str | None = None) -> None:
+        """Adds a whole sample stream: a DataFrame of its table's columns but ``episode_id``,
+        sorted by ``t_ns`` (long-form streams have one row per joint or pad and sample). The
+        DataFrame must not be changed afterwards: it is written in the background.
+
+        Args:
+            stream: ``imu``, ``displacement``, ``joints`` or ``taxels``.
+            df: The samples.
+            frame_id: The MCAP ``header.frame_id`` (a bag's, kept as it was); by default
+                ``df.attrs["frame_id"]``, else the stream's name.
+
+        Raises:
+            KeyError: Not a sample stream's name.
+        """
+        kind = kind_of(stream)
+        if kind.frames or kind.episode_level:
+            raise KeyError(f"{stream}: not a sample stream ({'add_frame' if kind.frames else 'the Episode'} takes it)")
+        frame_id = frame_id or df.attrs.get("frame_id") or stream
         times = df["t_ns"].to_numpy()
-        self.stats.setdefault(stream, StreamStats()).add(np.unique(times) if stream in LONG_STREAMS else times)
+        stats = self.stats.setdefault(stream, StreamStats(frame_id=frame_id))
+        stats.add(np.unique(times) if kind.sample_key else times)
         if self._background is not None:
             self._written.append(self._background.submit(self._table(stream).write, df))
         if self._mcap is not None:
-            self._pending.extend(stream_messages(stream, df))
-            self._sorted = False
+            self._pending.extend(kind.to_messages(stream, df, frame_id))
 
     def add_frame(self, frame: FrameRecord) -> None:
-        """Adds one frame; frames of a stream come in time order."""
-        self.stats.setdefault(frame.stream, StreamStats()).add(frame.t_ns)
-        if self._mcap is not None:
-            self._flush_until(frame.t_ns)
-            self._mcap.write(frame_message(frame.stream, frame.t_ns, frame.jpeg), sequence=frame.index)
+        """Adds one frame (any order: the MCAP file gets them in time order)."""
+        self.stats.setdefault(frame.stream, StreamStats(frame_id=frame.stream)).add(frame.t_ns)
+        if self._spool is not None:
+            self._spool.add(frame_message(frame.stream, frame.t_ns, frame.jpeg, frame.index))
         if "parquet" in self.formats:
-            height, width = frame.pixels.shape
+            height, width = frame.image.shape
             self._table(frame.stream).append({
-                "t_ns": frame.t_ns, "camera": int(frame.stream.split("_")[1]), "frame": frame.index,
-                "height": height, "width": width, "pixels": frame.pixels.tobytes(),
+                "t_ns": frame.t_ns, "stream": frame.stream, "frame": frame.index,
+                "height": height, "width": width, "image": frame.image.tobytes(),
             })
-
-    def _flush_until(self, t_ns: int | None) -> None:
-        """Writes the pending messages up to ``t_ns`` (all of them for ``None``), in time order."""
-        assert self._mcap is not None
-        if not self._sorted:  # once per batch of streams; stable, so equal times keep their order
-            self._pending = deque(sorted(self._pending, key=itemgetter(0)))
-            self._sorted = True
-        if t_ns is None:
-            self._mcap.write_all(self._pending)
-            self._pending.clear()
-            return
-        while self._pending and self._pending[0][0] <= t_ns:
-            self._mcap.write(self._pending.popleft())
 
     def finish(self, episode: Episode) -> dict[str, Any]:
         """:meth:`prepare`, then :meth:`commit`; returns the episode's row."""
@@ -158,17 +222,20 @@ class EpisodeWriter:
         self.stage.commit()
 
     def prepare(self, episode: Episode) -> dict[str, Any]:
-        """Writes the phases and metadata and completes every file, still as temporaries;
-        returns the episode's row."""
-        if self._mcap is not None:
-            self._flush_until(None)
+        """Writes every message in time order, the metadata, and completes every file, still as
+        temporaries; returns the episode's row (``episodes.parquet`` columns and ``streams``)."""
+        mcap_rel = None
+        if self._mcap is not None and self._spool is not None:
+            first = min((s.start_ns for s in self.stats.values() if s.start_ns is not None), default=None)
+            samples = sorted(self._pending, key=attrgetter("t_ns"))  # stable: equal times keep their order
+            self._pending = []
+            self._mcap.write_all(heapq.merge(episode_messages(episode, first), samples, self._spool.messages(),
+                                             key=attrgetter("t_ns")))
         for written in self._written:
             written.result()  # raises what a background write raised
-        mcap_rel = None
         if self._mcap is not None:
-            start = min((s.first_ns for s in self.stats.values() if s.first_ns is not None), default=0)
-            self._mcap.finish(episode, start)
-            mcap_rel = str(mcap_path_of(self.out, self.episode_id).relative_to(self.out))
+            self._mcap.finish(episode)
+            mcap_rel = mcap_path_of(self.out, self.episode_id).relative_to(self.out).as_posix()
         self._prepared = True
         self._close(None, None, None)
         return episode_row(episode, stats=self.stats, mcap_path=mcap_rel)
@@ -186,14 +253,15 @@ def fill_writer(writer: EpisodeWriter, episode: Episode, *, size: int = DEFAULT_
     """Adds every stream of an Episode that holds them to a writer, frames in time order.
 
     Frames are stored as JPEG in MCAP (JPEG sources pass through) and as the ML-ready
-    ``size`` x ``size`` form in Parquet.
+    ``size`` x ``size`` form in Parquet. A stream's ``df.attrs["frame_id"]`` is kept.
     """
-    for stream in episode.sources:
+    streams = sort_streams(episode.sources)
+    for stream in streams:
         if not is_frame_stream(stream):
             writer.add_stream(stream, episode.stream(stream))
     frames = [
         (int(t), stream, int(i), image)
-        for stream in episode.sources if is_frame_stream(stream)
+        for stream in streams if is_frame_stream(stream)
         for t, i, image in zip(*(episode.stream(stream)[c] for c in ("t_ns", "frame", "image")))
     ]
     for t, stream, index, image in sorted(frames, key=lambda f: f[0]):

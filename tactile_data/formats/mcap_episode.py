@@ -5,6 +5,8 @@ One file per episode. Rosbags' AnyReader, Foxglove and Rerun open them as they a
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import os
 import struct
 import zlib
@@ -26,21 +28,12 @@ from rosbags.serde import SerdeError
 
 from tactile_data import __version__
 from tactile_data.atomic import Stage, atomic_path
-from tactile_data.episode import Episode, is_frame_stream
+from tactile_data.episode import Episode
 from tactile_data.errors import EpisodeFileError, reading
 from tactile_data.formats.episode_record import episode_fields, from_fields
-from tactile_data.formats.ros_messages import (
-    EPISODE_INFO,
-    PHASES,
-    STREAM_TOPICS,
-    Message,
-    episode_info_message,
-    frames_from_messages,
-    phase_messages,
-    stream_from_messages,
-    stream_of_topic,
-)
+from tactile_data.formats.ros_messages import Message, episode_messages
 from tactile_data.schemas import msgdef, typestore
+from tactile_data.streams import EPISODE_INFO, PHASES, find_kind, sort_streams, stream_of_topic
 
 __all__ = [
     "MCAP_ERRORS",
@@ -101,42 +94,27 @@ class McapEpisodeWriter:
             )
         return self._channels[topic]
 
-    def write(self, message: Message, sequence: int | None = None) -> None:
-        """Writes one message; its log and publish time are its sample time.
-
-        Args:
-            message: (t_ns, topic, type, message object or its CDR bytes).
-            sequence: The record's sequence number (frames: their index in the video); by
-                default the channel's message count.
-        """
-        t_ns, topic, typename, msg = message
-        data = msg if isinstance(msg, bytes) else typestore().serialize_cdr(msg, typename)
-        self.write_cdr(t_ns, topic, typename, data, sequence)
+    def write(self, message: Message) -> None:
+        """Writes one message; its log and publish time are its sample time, its sequence number
+        the message's (frames: their index in the video), by default the channel's message count."""
+        self.write_all((message,))
 
     def write_all(self, messages: Iterable[Message]) -> None:
-        """Writes messages with the default sequence numbers (:meth:`write`, without its calls:
-        the hot loop of long streams)."""
+        """Writes messages in the order given (:meth:`write`, without its calls: the hot loop of
+        long streams)."""
         add, counts, store = self._writer.add_message, self._sequence, typestore()
-        for t_ns, topic, typename, msg in messages:
+        for t_ns, topic, typename, msg, sequence in messages:
             channel = self._channel(topic, typename)
             counts[channel] += 1
-            data = msg if isinstance(msg, bytes) else store.serialize_cdr(msg, typename)
+            data = msg if isinstance(msg, bytes | memoryview) else store.serialize_cdr(msg, typename)
             # mcap annotates ``data`` as bytes but writes any buffer; a copy here would cost the hot loop
             add(channel, log_time=t_ns, data=data,  # type: ignore[arg-type]
-                publish_time=t_ns, sequence=counts[channel])
+                publish_time=t_ns, sequence=counts[channel] if sequence is None else sequence)
 
-    def write_cdr(self, t_ns: int, topic: str, typename: str, data: bytes | memoryview,
-                  sequence: int | None = None) -> None:
-        """Writes one already serialised message."""
-        channel = self._channel(topic, typename)
-        self._sequence[channel] += 1
-        self._writer.add_message(channel, log_time=t_ns, data=bytes(data), publish_time=t_ns,
-                                 sequence=self._sequence[channel] if sequence is None else sequence)
-
-    def finish(self, episode: Episode, start_ns: int) -> None:
-        """Writes the episode info (at ``start_ns``), phases, metadata record and summary, then
-        moves the file into place."""
-        self.write_all([episode_info_message(episode, start_ns), *phase_messages(episode)])
+    def finish(self, episode: Episode) -> None:
+        """Writes the metadata record and the summary, then moves the file into place (the
+        episode-level messages, :func:`~tactile_data.formats.ros_messages.episode_messages`, are
+        the caller's to write in time order with the others)."""
         self._writer.add_metadata(METADATA_NAME, episode_fields(episode))
         self._writer.finish()
         self._file.flush()
@@ -241,20 +219,17 @@ def read_mcap_episode(path: Path) -> Episode:
         for channel in (summary.channels.values() if summary else []):
             if (stream := stream_of_topic(channel.topic)) is not None:
                 topics[stream].append(channel.topic)
-        order = sorted(topics, key=lambda s: (not is_frame_stream(s), s))
-        sources = {stream: _loader(path, stream, topics[stream]) for stream in order}
+        sources = {stream: _loader(path, stream, topics[stream]) for stream in sort_streams(topics)}
         return from_fields(fields, sources=sources)
 
 
 def _loader(path: Path, stream: str, topics: list[str]) -> Any:
     def load() -> pd.DataFrame:
-        messages, sequences = read_messages(path, topics)
-        if is_frame_stream(stream):
-            topic = f"/{stream}/image"
-            return frames_from_messages(messages[topic], sequences[topic])
-        if stream not in STREAM_TOPICS:
+        kind = find_kind(stream)
+        if kind is None or kind.episode_level:
             raise EpisodeFileError(path, f"stream {stream!r} has no reader in this version")
-        return stream_from_messages(stream, messages)
+        messages, sequences = read_messages(path, topics)
+        return kind.from_messages(stream, messages, sequences)
 
     return load
 
@@ -279,19 +254,19 @@ def read_messages(path: Path, topics: list[str]) -> tuple[dict[str, list[Any]], 
 def rewrite_mcap_episode(path: Path, episode: Episode) -> None:
     """Rewrites an episode file with new episode-level fields (phases, labels), atomically.
 
-    Sample messages are copied as they are (their chunk CRCs checked, so that corruption is not
-    copied under new CRCs); episode info, phases and metadata are written anew.
+    Sample messages are copied as they are, in time order (their chunk CRCs checked, so that
+    corruption is not copied under new CRCs); episode info, phases and metadata are written anew,
+    the messages at their times among the others.
 
     Raises:
         EpisodeFileError: The file is truncated or corrupt; it is left as it is.
     """
-    episode_level = (EPISODE_INFO[0], PHASES[0])
+    episode_level = {EPISODE_INFO.name, *(t.name for t in PHASES.topics)}
     with open_mcap(path) as reader, McapEpisodeWriter(path) as writer:
-        start_ns = None
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.topic in episode_level:
-                continue
-            start_ns = message.log_time if start_ns is None else min(start_ns, message.log_time)
-            writer.write_cdr(message.log_time, channel.topic, _schema_name(path, schema, channel), message.data,
-                             message.sequence)
-        writer.finish(episode, start_ns or 0)
+        samples = (Message(m.log_time, c.topic, _schema_name(path, s, c), m.data, m.sequence)
+                   for s, c, m in reader.iter_messages(log_time_order=True) if c.topic not in episode_level)
+        head = next(samples, None)
+        rest = itertools.chain([] if head is None else [head], samples)
+        first = None if head is None else head.t_ns
+        writer.write_all(heapq.merge(episode_messages(episode, first), rest, key=lambda m: m.t_ns))
+        writer.finish(episode)

@@ -1,16 +1,20 @@
 """Episodes as a Parquet dataset.
 
-Layout under ``dataset/``: ``episodes.parquet`` (one row per episode) and one folder per stream
-kind, ``<table>/<episode_id>.parquet``, each file holding that episode's rows with its
-``episode_id`` column. pandas, pyarrow, DuckDB, Spark and Dask read a folder as one table
-(``pd.read_parquet("dataset/imu")``); per-episode files let conversions run in parallel and
-resume. Column layouts come from ``schemas/tables``. Every file carries page checksums, verified
-on every read; integers (``*_ns`` times above all) are read back exactly, as nullable integers.
+Layout under ``dataset/``: ``episodes.parquet`` (one row per episode), ``streams.parquet`` (one
+row per stream of each episode: its kind, count, rate, time span and frame id; any number of
+cameras), one folder per stream table, ``<table>/<episode_id>.parquet``, each file holding that
+episode's rows with its ``episode_id`` column, and the dataset card ``README.md``
+(:mod:`tactile_data.formats.dataset_card`). pandas, pyarrow, DuckDB, Spark and Dask read a folder
+as one table (``pd.read_parquet("dataset/imu")``); per-episode files let conversions run in
+parallel and resume. Column layouts come from ``schemas/tables``; which stream goes to which
+table from :mod:`tactile_data.streams`. Every file carries page checksums, verified on every
+read; integers (``*_ns`` times above all) are read back exactly, as nullable integers.
 """
 
 from __future__ import annotations
 
 import json
+from collections import defaultdict
 from collections.abc import Iterable
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -21,15 +25,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from tactile_data.atomic import Stage, atomic_path
-from tactile_data.episode import PHASES, Episode, Frame, is_frame_stream
+from tactile_data.episode import PHASES, Episode, Frame
 from tactile_data.errors import reading
 from tactile_data.formats.episode_record import episode_fields, from_values
 from tactile_data.schemas import table_schema
+from tactile_data.streams import kind_of, sort_streams, table_of_stream
 
 __all__ = [
+    "CARD_FILE",
+    "EPISODES_FILE",
+    "STREAMS_FILE",
     "Dataset",
     "StreamStats",
     "StreamTableWriter",
@@ -37,10 +46,13 @@ __all__ = [
     "open_dataset",
     "read_episode_rows",
     "read_parquet",
+    "table_of_stream",
     "write_episodes_table",
 ]
 
 EPISODES_FILE = "episodes.parquet"
+STREAMS_FILE = "streams.parquet"
+CARD_FILE = "README.md"
 FRAME_BATCH = 64
 # What pyarrow raises on a truncated or corrupt file: a page checksum mismatch is an OSError.
 PARQUET_ERRORS = (pa.ArrowException, OSError, ValueError)
@@ -60,8 +72,24 @@ def read_parquet(path: Path) -> pa.Table:
 
 
 def read_episode_rows(dataset: Path) -> list[dict[str, Any]]:
-    """Returns the rows of a dataset's ``episodes.parquet`` as dicts of exact Python values."""
-    return read_parquet(dataset / EPISODES_FILE).to_pylist()
+    """Returns the rows of a dataset's ``episodes.parquet`` as dicts of exact Python values, each
+    with its ``streams`` (its rows of ``streams.parquet``, without ``episode_id``): the rows as
+    :func:`episode_row` gives them and :func:`write_episodes_table` takes them.
+
+    Raises:
+        EpisodeFileError: A table is truncated or corrupt.
+        OSError: A table cannot be read (``FileNotFoundError``: it is missing).
+    """
+    rows = read_parquet(dataset / EPISODES_FILE).to_pylist()
+    streams = _streams_by_episode(read_parquet(dataset / STREAMS_FILE).to_pylist())
+    return [{**row, "streams": streams.get(row["episode_id"], [])} for row in rows]
+
+
+def _streams_by_episode(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    by_episode: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for row in rows:
+        by_episode[row["episode_id"]].append({k: v for k, v in row.items() if k != "episode_id"})
+    return by_episode
 
 
 def _list_array(values: pd.Series, kind: pa.ListType) -> pa.ListArray:
@@ -69,11 +97,6 @@ def _list_array(values: pd.Series, kind: pa.ListType) -> pa.ListArray:
     offsets = np.concatenate([[0], np.cumsum([len(a) for a in arrays])]).astype(np.int32)
     flat = np.concatenate(arrays) if arrays else np.zeros(0)
     return pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat.astype(kind.value_type.to_pandas_dtype())))
-
-
-def table_of_stream(stream: str) -> str:
-    """Returns the table that holds a stream (``tactip_<k>`` -> ``frames``)."""
-    return "frames" if is_frame_stream(stream) else stream
 
 
 class StreamTableWriter:
@@ -124,35 +147,54 @@ class StreamTableWriter:
 
 @dataclass
 class StreamStats:
-    """Sample count and time span of one stream."""
+    """What the writers know of one stream: its sample count, time span and MCAP frame id."""
 
     count: int = 0
-    first_ns: int | None = None
-    last_ns: int | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+    frame_id: str | None = None
 
     def add(self, t_ns: np.ndarray | int) -> None:
         times = np.atleast_1d(np.asarray(t_ns, np.int64))
         if times.size:
             self.count += times.size
             first, last = int(times.min()), int(times.max())
-            self.first_ns = first if self.first_ns is None else min(self.first_ns, first)
-            self.last_ns = last if self.last_ns is None else max(self.last_ns, last)
+            self.start_ns = first if self.start_ns is None else min(self.start_ns, first)
+            self.end_ns = last if self.end_ns is None else max(self.end_ns, last)
+
+    @property
+    def first_ns(self) -> int | None:
+        """The former name of :attr:`start_ns`."""
+        return self.start_ns
+
+    @property
+    def last_ns(self) -> int | None:
+        """The former name of :attr:`end_ns`."""
+        return self.end_ns
 
     @property
     def rate_hz(self) -> float | None:
         """Mean sample rate (``None`` below two samples or for one instant)."""
-        first, last = self.first_ns, self.last_ns  # both None or both set
+        first, last = self.start_ns, self.end_ns  # both None or both set
         if self.count < 2 or first is None or last is None or last == first:
             return None
         return (self.count - 1) * 1e9 / (last - first)
 
+    def row(self, stream: str) -> dict[str, Any]:
+        """The stream's entry in its episode's ``streams`` (a ``streams.parquet`` row without
+        ``episode_id``)."""
+        return {"stream": stream, "kind": kind_of(stream).name, "count": self.count, "rate_hz": self.rate_hz,
+                "start_ns": self.start_ns, "end_ns": self.end_ns, "frame_id": self.frame_id or stream}
+
 
 def episode_row(episode: Episode, *, stats: dict[str, StreamStats], mcap_path: str | None) -> dict[str, Any]:
-    """Returns the ``episodes.parquet`` row of an episode.
+    """Returns the ``episodes.parquet`` row of an episode, with its ``streams``: a list of
+    ``streams.parquet`` rows (without ``episode_id``), in :func:`~tactile_data.streams.sort_streams`
+    order.
 
     Args:
         episode: The episode.
-        stats: Stream name -> its count and time span.
+        stats: Stream name -> its count, time span and frame id.
         mcap_path: The episode's MCAP file relative to the convert output, if written.
     """
     fields = {k: json.loads(v) for k, v in episode_fields(episode).items()}
@@ -173,29 +215,40 @@ def episode_row(episode: Episode, *, stats: dict[str, StreamStats], mcap_path: s
     for phase in PHASES:
         start, end = episode.phases.get(phase, (None, None))
         row[f"{phase}_start_ns"], row[f"{phase}_end_ns"] = start, end
-    firsts = [s.first_ns for s in stats.values() if s.first_ns is not None]
-    lasts = [s.last_ns for s in stats.values() if s.last_ns is not None]
+    firsts = [s.start_ns for s in stats.values() if s.start_ns is not None]
+    lasts = [s.end_ns for s in stats.values() if s.end_ns is not None]
     row["start_ns"] = min(firsts) if firsts else None
     row["end_ns"] = max(lasts) if lasts else None
     row["duration_s"] = (row["end_ns"] - row["start_ns"]) / 1e9 if firsts else None
-    for stream, stat in stats.items():
-        row[f"{stream}_count"], row[f"{stream}_rate_hz"] = stat.count, stat.rate_hz
+    row["streams"] = [stats[stream].row(stream) for stream in sort_streams(stats)]
     return row
 
 
 def write_episodes_table(dataset: Path, rows: Iterable[dict[str, Any]]) -> Path:
-    """Writes ``episodes.parquet`` atomically, sorted by episode id, unless the file already holds
-    exactly that table (then it is not touched); returns its path.
+    """Writes the dataset-level files from the episodes' rows (as :func:`episode_row` gives them):
+    ``episodes.parquet`` sorted by episode id, ``streams.parquet`` from each row's ``streams``,
+    and the dataset card ``README.md``. Each is written atomically, and only when its content
+    changes (a file that already holds exactly that is not touched). Returns the path of
+    ``episodes.parquet``.
 
     Rows are taken as Python values (keys not in the table's layout are ignored), so that
     integers stay exact.
     """
-    table = pa.Table.from_pylist(sorted(rows, key=lambda r: r["episode_id"]), schema=table_schema("episodes"))
+    from tactile_data.formats.dataset_card import write_card  # the card reads the table layouts too
+
+    rows = sorted(rows, key=lambda r: r["episode_id"])
+    streams = [{"episode_id": r["episode_id"], **s} for r in rows for s in r.get("streams", ())]
+    _write_if_changed(dataset / STREAMS_FILE, pa.Table.from_pylist(streams, schema=table_schema("streams")))
     path = dataset / EPISODES_FILE
+    _write_if_changed(path, pa.Table.from_pylist(rows, schema=table_schema("episodes")))
+    write_card(dataset, rows)
+    return path
+
+
+def _write_if_changed(path: Path, table: pa.Table) -> None:
     if not _holds(path, table):
         with atomic_path(path) as tmp:
             pq.write_table(table, tmp, **WRITE_OPTIONS)
-    return path
 
 
 def _holds(path: Path, table: pa.Table) -> bool:
@@ -207,22 +260,32 @@ def _holds(path: Path, table: pa.Table) -> bool:
 
 
 class Dataset:
-    """A converted Parquet dataset: ``.episodes`` (one row per episode, integers as nullable
-    ``Int64``/``Int32``) and ``.episode(id)``.
+    """A converted Parquet dataset.
+
+    Attributes:
+        root: The ``dataset/`` folder.
+        episodes: ``episodes.parquet``, one row per episode (integers as nullable ``Int64``/``Int32``).
+        streams: ``streams.parquet``, one row per stream of each episode (``episode_id``,
+            ``stream``, ``kind``, ``count``, ``rate_hz``, ``start_ns``, ``end_ns``, ``frame_id``).
 
     Raises:
-        FileNotFoundError: ``root`` holds no ``episodes.parquet``.
-        EpisodeFileError: ``episodes.parquet`` is truncated or corrupt.
+        FileNotFoundError: ``root`` holds no ``episodes.parquet`` or no ``streams.parquet``.
+        EpisodeFileError: One of them is truncated or corrupt.
     """
 
     def __init__(self, root: Path) -> None:
         self.root = root
-        path = root / EPISODES_FILE
-        if not path.exists():
-            raise FileNotFoundError(f"{root}: no {EPISODES_FILE}: not a tactile-data dataset")
-        table = read_parquet(path)
+        for name in (EPISODES_FILE, STREAMS_FILE):
+            if not (root / name).exists():
+                raise FileNotFoundError(f"{root}: no {name}: not a tactile-data dataset"
+                                        + (" (or one of an earlier version: convert again)" if name == STREAMS_FILE
+                                           else ""))
+        table = read_parquet(root / EPISODES_FILE)
+        streams = read_parquet(root / STREAMS_FILE)
         self.episodes: pd.DataFrame = table.to_pandas(types_mapper=EXACT_INTS.get)
+        self.streams: pd.DataFrame = streams.to_pandas(types_mapper=EXACT_INTS.get)
         self._rows = {row["episode_id"]: row for row in table.to_pylist()}
+        self._streams = _streams_by_episode(streams.to_pylist())
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -236,10 +299,14 @@ class Dataset:
         Raises:
             EpisodeFileError: The table's file is truncated or corrupt.
         """
+        data = self._read(name, episode_id)
+        return None if data is None else data.to_pandas()
+
+    def _read(self, name: str, episode_id: str) -> pa.Table | None:
         path = self.root / name / f"{episode_id}.parquet"
         if not path.exists():
             return None
-        return read_parquet(path).to_pandas().drop(columns="episode_id")
+        return read_parquet(path).drop_columns("episode_id")
 
     def episode(self, episode_id: str) -> Episode:
         """Returns one episode; its streams are read when first asked for.
@@ -255,24 +322,27 @@ class Dataset:
         values.update({name: json.loads(row[f"{name}_json"]) for name in ("meta", "inputs", "report")})
         values["phases"] = {p: (row[f"{p}_start_ns"], row[f"{p}_end_ns"]) for p in PHASES
                             if row[f"{p}_start_ns"] is not None}
-        return from_values(values, sources=self._sources(episode_id, row))
+        streams = {s["stream"]: s for s in self._streams.get(episode_id, [])}
+        sources = {name: (lambda s=streams[name]: self._stream(episode_id, s)) for name in sort_streams(streams)}
+        return from_values(values, sources=sources)
 
-    def _sources(self, episode_id: str, row: dict[str, Any]) -> dict[str, Any]:
-        streams = [c.removesuffix("_count") for c, v in row.items() if c.endswith("_count") and v is not None]
-        return {stream: (lambda s=stream: self._stream(episode_id, s)) for stream in streams}
-
-    def _stream(self, episode_id: str, stream: str) -> pd.DataFrame:
-        df = self.table(table_of_stream(stream), episode_id)
-        if df is None:
-            raise FileNotFoundError(f"{self.root}: stream {stream} of {episode_id} is missing")
-        if not is_frame_stream(stream):
-            return df
-        frames = df[df["camera"] == int(stream.split("_")[1])].reset_index(drop=True)
-        images = [
-            Frame(p, "mono8", (int(h), int(w))) for p, h, w in zip(frames["pixels"], frames["height"], frames["width"])
-        ]
-        return pd.DataFrame({"t_ns": frames["t_ns"].to_numpy(np.int64), "frame": frames["frame"].to_numpy(np.int32),
-                             "image": images})
+    def _stream(self, episode_id: str, entry: dict[str, Any]) -> pd.DataFrame:
+        stream, kind = entry["stream"], kind_of(entry["stream"])
+        assert kind.table is not None  # streams.parquet lists sample streams only
+        data = self._read(kind.table, episode_id)
+        if data is None:
+            raise FileNotFoundError(f"{self.root}: stream {stream} of {episode_id} is missing "
+                                    f"({kind.table}/{episode_id}.parquet)")
+        if kind.frames:
+            frames = data.filter(pc.equal(data["stream"], stream))
+            images = [Frame(image, "mono8", (h, w)) for image, h, w in zip(
+                frames["image"].to_pylist(), frames["height"].to_pylist(), frames["width"].to_pylist())]
+            df = pd.DataFrame({"t_ns": frames["t_ns"].to_numpy().astype(np.int64),
+                               "frame": frames["frame"].to_numpy().astype(np.int32), "image": images})
+        else:
+            df = data.to_pandas()
+        df.attrs["frame_id"] = entry["frame_id"]
+        return df
 
 
 def open_dataset(root: str | Path) -> Dataset:

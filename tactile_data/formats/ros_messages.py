@@ -1,15 +1,18 @@
-"""Streams as ROS 2 messages: the one mapping between DataFrame rows and MCAP topics.
+"""Stream rows as ROS 2 messages and back: the codecs of the stream kinds (:mod:`tactile_data.streams`).
 
-Each stream kind has a topic, a message type, a function from a DataFrame to messages and one
-back. Absent IMU values follow the ``sensor_msgs/Imu`` convention (covariance[0] = -1, "not
-provided") and come back as NaN.
+Each sample-stream kind has a function from a DataFrame to messages and one back (:data:`CODECS`);
+frames go one at a time (:func:`frame_message`). Header ``frame_id`` is what the caller gives (a
+bag's, kept), else the stream's name. Absent IMU vectors follow the ``sensor_msgs/Imu``
+convention (covariance[0] = -1, "not provided") and hold NaN, so that plots show a gap; they come
+back as NaN. JointState arrays that were not measured (all NaN in a sample) are written empty
+and come back as NaN.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -17,41 +20,45 @@ import pandas as pd
 from tactile_data.episode import Episode, Frame
 from tactile_data.formats.cdr_bulk import joint_state_template, taxel_array_template
 from tactile_data.schemas import typestore
+from tactile_data.streams import DISPLACEMENT, EPISODE_INFO, FRAMES, IMU, JOINTS, KINDS, PHASES, TAXELS
 
 __all__ = [
-    "EPISODE_INFO",
-    "LONG_STREAMS",
-    "PHASES",
-    "STREAM_TOPICS",
+    "CODECS",
+    "Codec",
     "Message",
     "episode_info_message",
+    "episode_messages",
     "frame_message",
     "frames_from_messages",
+    "ns_of",
     "phase_messages",
     "sample_starts",
-    "stream_from_messages",
-    "stream_messages",
-    "stream_of_topic",
     "time_of",
 ]
 
-# (topic, type) of every stream kind; tactip_<k> streams go to /tactip_<k>/image.
-IMU = ("/imu", "sensor_msgs/msg/Imu")
-IMU_AUX = ("/imu/aux", "tactile_msgs/msg/ImuAux")
-DISPLACEMENT = ("/displacement", "sensor_msgs/msg/JointState")
-COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
-PHASES = ("/phases", "tactile_msgs/msg/GraspPhase")
-EPISODE_INFO = ("/episode_info", "tactile_msgs/msg/EpisodeInfo")
-JOINTS = ("/joint_states", "sensor_msgs/msg/JointState")
-TAXELS = ("/taxels", "tactile_msgs/msg/TaxelArray")
-STREAM_TOPICS = {"imu": [IMU, IMU_AUX], "displacement": [DISPLACEMENT], "joints": [JOINTS], "taxels": [TAXELS]}
-# Long-form streams: several rows (joints, pads) per sample, one message per sample.
-LONG_STREAMS = {"joints": "joint", "taxels": "pad"}
-
 GRIPPER_JOINT = "gripper_opening"
 XYZ = ("x", "y", "z")
+JOINT_FIELDS = ("position", "velocity", "effort")
+EPISODE_FRAME_ID = "episode_info"
 
-Message = tuple[int, str, str, Any]  # (t_ns, topic, typename, message object or its CDR bytes)
+
+class Message(NamedTuple):
+    """One MCAP message on its way out."""
+
+    t_ns: int  # log time, publish time and header.stamp
+    topic: str
+    type: str
+    data: Any  # the message object, or its CDR bytes
+    sequence: int | None = None  # the record's sequence number (default: the channel's count)
+
+
+class Codec(NamedTuple):
+    """How the rows of one stream kind become messages and back."""
+
+    # (stream, DataFrame, frame_id) -> messages in row order; None for frames (one at a time)
+    to_messages: Callable[[str, pd.DataFrame, str], Iterator[Message]] | None
+    # (stream, messages by topic, sequence numbers by topic) -> DataFrame
+    from_messages: Callable[[str, dict[str, list[Any]], dict[str, list[int]]], pd.DataFrame]
 
 
 def _types() -> dict[str, Any]:
@@ -73,14 +80,6 @@ def _header(t_ns: int, frame_id: str) -> Any:
     return _types()["std_msgs/msg/Header"](stamp=time_of(t_ns), frame_id=frame_id)
 
 
-def stream_of_topic(topic: str) -> str | None:
-    """Returns the stream name that a topic belongs to (``None`` for episode-level topics)."""
-    if topic in (PHASES[0], EPISODE_INFO[0]):
-        return None
-    return next((s for s, topics in STREAM_TOPICS.items() if topic in (t for t, _ in topics)),
-                topic.strip("/").split("/")[0])
-
-
 def sample_starts(t_ns: np.ndarray) -> np.ndarray:
     """First row of each run of equal time stamps in a long-form stream sorted by time: one per
     sample."""
@@ -91,22 +90,30 @@ def _slices(starts: np.ndarray, rows: int) -> list[slice]:
     return [slice(int(a), int(b)) for a, b in zip(starts, [*starts[1:], rows])]
 
 
+def _frame_id_of(msgs: list[Any], df: pd.DataFrame) -> pd.DataFrame:
+    """Sets ``df.attrs["frame_id"]`` to the messages' header frame id (the first one's)."""
+    if msgs:
+        df.attrs["frame_id"] = str(msgs[0].header.frame_id)
+    return df
+
+
 # --- IMU -------------------------------------------------------------------------------------
 
 def _vector_or_absent(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A vector that was not received at all is zeros with covariance[0] = -1 ("not provided");
-    single missing components stay NaN."""
+    """The covariance of a vector: covariance[0] = -1 ("not provided") when no component was
+    received; the values stay as they are (NaN where missing), so that plots show a gap."""
     covariance = np.zeros(9)
     if np.isnan(values).all():
         covariance[0] = -1.0
-        values = np.zeros_like(values)
     return values, covariance
 
 
-def _imu_messages(df: pd.DataFrame) -> Iterator[Message]:
+def _imu_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Message]:
+    imu_topic, aux_topic = IMU.topics_of(stream)
     types = _types()
     quaternion, vector3 = types["geometry_msgs/msg/Quaternion"], types["geometry_msgs/msg/Vector3"]
-    imu, aux = types[IMU[1]], types[IMU_AUX[1]]
+    imu, aux = types[imu_topic.type], types[aux_topic.type]
+
     def columns(names: list[str]) -> np.ndarray:
         return np.ascontiguousarray(df[names].to_numpy(float))  # rows become CDR float64 arrays
 
@@ -116,12 +123,12 @@ def _imu_messages(df: pd.DataFrame) -> Iterator[Message]:
     angle = columns([f"angle_{a}_deg" for a in XYZ])
     magnetic = columns([f"magnetic_{a}" for a in XYZ])
     temperature = df["temperature_c"].to_numpy(float)
-    for i, t in enumerate(df["t_ns"].to_numpy(np.int64)):
+    for i, t in enumerate(df["t_ns"].to_numpy(np.int64).tolist()):
         q, q_cov = _vector_or_absent(orientation[i])
         w, w_cov = _vector_or_absent(gyro[i])
         a, a_cov = _vector_or_absent(accel[i])
-        header = _header(t, "imu")
-        yield int(t), *IMU, imu(
+        header = _header(t, frame_id)
+        yield Message(t, imu_topic.name, imu_topic.type, imu(
             header=header,
             orientation=quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
             orientation_covariance=q_cov,
@@ -129,15 +136,17 @@ def _imu_messages(df: pd.DataFrame) -> Iterator[Message]:
             angular_velocity_covariance=w_cov,
             linear_acceleration=vector3(x=a[0], y=a[1], z=a[2]),
             linear_acceleration_covariance=a_cov,
-        )
-        yield int(t), *IMU_AUX, aux(
+        ))
+        yield Message(t, aux_topic.name, aux_topic.type, aux(
             header=header, angle_deg=angle[i], magnetic_counts=magnetic[i], temperature_c=temperature[i]
-        )
+        ))
 
 
-def _imu_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
+def _imu_from_messages(stream: str, messages: dict[str, list[Any]], sequences: dict[str, list[int]]
+                       ) -> pd.DataFrame:
+    imu_topic, aux_topic = IMU.topics_of(stream)
     rows: list[dict[str, float]] = []
-    imu, aux = messages.get(IMU[0], []), messages.get(IMU_AUX[0], [])
+    imu, aux = messages.get(imu_topic.name, []), messages.get(aux_topic.name, [])
     for msg in imu:  # /imu and /imu/aux carry one message per sample each, in the same order
         row: dict[str, float] = {"t_ns": ns_of(msg.header.stamp)}
         for prefix, vec, cov, axes in (
@@ -145,12 +154,12 @@ def _imu_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
             ("angular_velocity", msg.angular_velocity, msg.angular_velocity_covariance, XYZ),
             ("linear_acceleration", msg.linear_acceleration, msg.linear_acceleration_covariance, XYZ),
         ):
-            absent = cov[0] == -1.0
+            absent = cov[0] == -1.0  # files of earlier versions hold zeros there
             for axis in axes:
                 row[f"{prefix}_{axis}"] = np.nan if absent else float(getattr(vec, axis))
         rows.append(row)
     if len(aux) != len(rows):
-        raise ValueError(f"{IMU_AUX[0]} has {len(aux)} messages for {len(rows)} on {IMU[0]}")
+        raise ValueError(f"{aux_topic.name} has {len(aux)} messages for {len(rows)} on {imu_topic.name}")
     for row, msg in zip(rows, aux):
         for i, axis in enumerate(XYZ):
             row[f"angle_{axis}_deg"] = float(msg.angle_deg[i])
@@ -158,27 +167,30 @@ def _imu_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
         row["temperature_c"] = float(msg.temperature_c)
     df = pd.DataFrame(rows)
     df["t_ns"] = df["t_ns"].astype(np.int64)
-    return df
+    return _frame_id_of(imu, df)
 
 
 # --- displacement ----------------------------------------------------------------------------
 
-def _displacement_messages(df: pd.DataFrame) -> Iterator[Message]:
-    joint_state = _types()[DISPLACEMENT[1]]
+def _displacement_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Message]:
+    (topic,) = DISPLACEMENT.topics_of(stream)
+    joint_state = _types()[topic.type]
     empty = np.zeros(0)
-    for t, opening in zip(df["t_ns"].to_numpy(np.int64), df[GRIPPER_JOINT].to_numpy(float)):
-        yield int(t), *DISPLACEMENT, joint_state(
-            header=_header(t, "gripper"), name=[GRIPPER_JOINT], position=np.array([opening]),
+    for t, opening in zip(df["t_ns"].to_numpy(np.int64).tolist(), df[GRIPPER_JOINT].to_numpy(float)):
+        yield Message(t, topic.name, topic.type, joint_state(
+            header=_header(t, frame_id), name=[GRIPPER_JOINT], position=np.array([opening]),
             velocity=empty, effort=empty,
-        )
+        ))
 
 
-def _displacement_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
-    msgs = messages.get(DISPLACEMENT[0], [])
-    return pd.DataFrame({
+def _displacement_from_messages(stream: str, messages: dict[str, list[Any]], sequences: dict[str, list[int]]
+                                ) -> pd.DataFrame:
+    (topic,) = DISPLACEMENT.topics_of(stream)
+    msgs = messages.get(topic.name, [])
+    return _frame_id_of(msgs, pd.DataFrame({
         "t_ns": np.array([ns_of(m.header.stamp) for m in msgs], np.int64),
         GRIPPER_JOINT: np.array([m.position[m.name.index(GRIPPER_JOINT)] for m in msgs], float),
-    })
+    }))
 
 
 # --- joints and taxels (long form) ----------------------------------------------------------
@@ -196,40 +208,55 @@ def _layout(starts: np.ndarray, keys: list[np.ndarray]) -> np.ndarray | None:
     return np.stack([block[0] for block in blocks], axis=1).astype(object)
 
 
-def _joint_messages(df: pd.DataFrame) -> Iterator[Message]:
+def _measured(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per sample of a long-form column: whether any of its rows holds a value (not all NaN)."""
+    if not len(values):
+        return np.zeros(0, bool)
+    return np.logical_or.reduceat(~np.isnan(values), starts)
+
+
+def _joint_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Message]:
+    (topic,) = JOINTS.topics_of(stream)
     t = df["t_ns"].to_numpy(np.int64)
-    values = {c: np.ascontiguousarray(df[c].to_numpy(float)) for c in ("position", "velocity", "effort")}
+    values = {c: np.ascontiguousarray(df[c].to_numpy(float)) for c in JOINT_FIELDS}
     starts = sample_starts(t)
+    measured = {c: _measured(v, starts) for c, v in values.items()}
     names = df["joint"].to_numpy(object)
     layout = _layout(starts, [names])
-    if layout is not None:
-        template = joint_state_template("hand", [str(name) for name in layout[:, 0]])
-        data = template.fill(t[starts], {c: v.reshape(len(starts), -1) for c, v in values.items()})
-        yield from ((ts, *JOINTS, raw) for ts, raw in zip(t[starts].tolist(), data))
+    if layout is not None and all(m.all() or not m.any() for m in measured.values()):
+        fields = [c for c in JOINT_FIELDS if measured[c].all()]  # the others are empty in every message
+        template = joint_state_template(frame_id, [str(name) for name in layout[:, 0]], fields)
+        data = template.fill(t[starts], {c: values[c].reshape(len(starts), -1) for c in fields})
+        yield from (Message(ts, topic.name, topic.type, raw) for ts, raw in zip(t[starts].tolist(), data))
         return
-    joint_state = _types()[JOINTS[1]]
-    for rows in _slices(starts, len(t)):
-        yield int(t[rows.start]), *JOINTS, joint_state(
-            header=_header(t[rows.start], "hand"), name=list(names[rows]), **{c: v[rows] for c, v in values.items()}
-        )
+    joint_state = _types()[topic.type]
+    empty = np.zeros(0)
+    for k, rows in enumerate(_slices(starts, len(t))):
+        ts = int(t[rows.start])
+        arrays = {c: v[rows] if measured[c][k] else empty for c, v in values.items()}
+        yield Message(ts, topic.name, topic.type,
+                      joint_state(header=_header(ts, frame_id), name=list(names[rows]), **arrays))
 
 
-def _joints_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
-    msgs = messages.get(JOINTS[0], [])
+def _joints_from_messages(stream: str, messages: dict[str, list[Any]], sequences: dict[str, list[int]]
+                          ) -> pd.DataFrame:
+    (topic,) = JOINTS.topics_of(stream)
+    msgs = messages.get(topic.name, [])
     counts = [len(m.name) for m in msgs]
 
-    def column(field: str) -> np.ndarray:  # JointState may leave velocity or effort empty
+    def column(field: str) -> np.ndarray:  # JointState leaves what was not measured empty
         return np.concatenate([getattr(m, field) if len(getattr(m, field)) == n else np.full(n, np.nan)
                                for m, n in zip(msgs, counts)]) if msgs else np.zeros(0)
 
-    return pd.DataFrame({
+    return _frame_id_of(msgs, pd.DataFrame({
         "t_ns": np.repeat(np.array([ns_of(m.header.stamp) for m in msgs], np.int64), counts),
         "joint": [name for m in msgs for name in m.name],
-        "position": column("position"), "velocity": column("velocity"), "effort": column("effort"),
-    })
+        **{field: column(field) for field in JOINT_FIELDS},
+    }))
 
 
-def _taxel_messages(df: pd.DataFrame) -> Iterator[Message]:
+def _taxel_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Message]:
+    (topic,) = TAXELS.topics_of(stream)
     t = df["t_ns"].to_numpy(np.int64)
     values = df["values"].tolist()
     counts = np.fromiter(map(len, values), np.int64, len(values))
@@ -237,82 +264,91 @@ def _taxel_messages(df: pd.DataFrame) -> Iterator[Message]:
     names, rows_, cols_ = (df[c].to_numpy() for c in ("pad", "rows", "cols"))
     layout = _layout(starts, [names, rows_, cols_, counts])
     if layout is not None:
-        template = taxel_array_template("hand", [(str(n), int(r), int(c), int(k)) for n, r, c, k in layout])
+        template = taxel_array_template(frame_id, [(str(n), int(r), int(c), int(k)) for n, r, c, k in layout])
         flat = np.concatenate(values).reshape(len(starts), -1) if len(values) else np.zeros((0, 0))
         ends = np.cumsum(layout[:, 3].astype(np.int64))
         arrays = {f"values{k}": flat[:, end - count:end] for k, (count, end) in enumerate(zip(layout[:, 3], ends))}
-        yield from ((ts, *TAXELS, raw) for ts, raw in zip(t[starts].tolist(), template.fill(t[starts], arrays)))
+        yield from (Message(ts, topic.name, topic.type, raw)
+                    for ts, raw in zip(t[starts].tolist(), template.fill(t[starts], arrays)))
         return
     types = _types()
-    array, pad = types[TAXELS[1]], types["tactile_msgs/msg/TaxelPad"]
+    array, pad = types[topic.type], types["tactile_msgs/msg/TaxelPad"]
     for rows in _slices(starts, len(t)):
+        ts = int(t[rows.start])
         pads = [pad(name=names[i], rows=int(rows_[i]), cols=int(cols_[i]), values=np.asarray(values[i], np.float32))
                 for i in range(rows.start, rows.stop)]
-        yield int(t[rows.start]), *TAXELS, array(header=_header(t[rows.start], "hand"), pads=pads)
+        yield Message(ts, topic.name, topic.type, array(header=_header(ts, frame_id), pads=pads))
 
 
-def _taxels_from_messages(messages: dict[str, list[Any]]) -> pd.DataFrame:
-    msgs = messages.get(TAXELS[0], [])
+def _taxels_from_messages(stream: str, messages: dict[str, list[Any]], sequences: dict[str, list[int]]
+                          ) -> pd.DataFrame:
+    (topic,) = TAXELS.topics_of(stream)
+    msgs = messages.get(topic.name, [])
     rows = [(ns_of(m.header.stamp), p.name, int(p.rows), int(p.cols), np.asarray(p.values, np.float32))
             for m in msgs for p in m.pads]
     df = pd.DataFrame(rows, columns=["t_ns", "pad", "rows", "cols", "values"])
     df["t_ns"] = df["t_ns"].astype(np.int64)
-    return df
-
-
-_TO_MESSAGES = {"imu": _imu_messages, "displacement": _displacement_messages, "joints": _joint_messages,
-                "taxels": _taxel_messages}
-_FROM_MESSAGES = {"imu": _imu_from_messages, "displacement": _displacement_from_messages,
-                  "joints": _joints_from_messages, "taxels": _taxels_from_messages}
-
-
-def stream_messages(stream: str, df: pd.DataFrame) -> Iterator[Message]:
-    """Yields the messages of a sample stream (every kind but frames) in row order."""
-    return _TO_MESSAGES[stream](df)
-
-
-def stream_from_messages(stream: str, messages: dict[str, list[Any]]) -> pd.DataFrame:
-    """Returns a sample stream from its deserialised messages, keyed by topic."""
-    return _FROM_MESSAGES[stream](messages)
+    return _frame_id_of(msgs, df)
 
 
 # --- frames ----------------------------------------------------------------------------------
 
-def frame_message(stream: str, t_ns: int, jpeg: bytes) -> Message:
-    """Returns the ``CompressedImage`` message of one tactile frame (its index in the video goes
-    in the MCAP record's ``sequence``)."""
-    msg = _types()[COMPRESSED_IMAGE](
-        header=_header(t_ns, stream), format="jpeg", data=np.frombuffer(jpeg, np.uint8)
-    )
-    return t_ns, f"/{stream}/image", COMPRESSED_IMAGE, msg
+def frame_message(stream: str, t_ns: int, jpeg: bytes, index: int | None = None) -> Message:
+    """Returns the ``CompressedImage`` message of one tactile frame; its index in the video, if
+    given, is the MCAP record's ``sequence``."""
+    (topic,) = FRAMES.topics_of(stream)
+    msg = _types()[topic.type](header=_header(t_ns, stream), format="jpeg", data=np.frombuffer(jpeg, np.uint8))
+    return Message(int(t_ns), topic.name, topic.type, msg, index)
 
 
 def frames_from_messages(msgs: list[Any], indices: list[int]) -> pd.DataFrame:
     """Returns a frame stream (``t_ns``, ``frame``, ``image``) from ``CompressedImage`` messages
     and their indices in the video."""
-    return pd.DataFrame({
+    return _frame_id_of(msgs, pd.DataFrame({
         "t_ns": np.array([ns_of(m.header.stamp) for m in msgs], np.int64),
         "frame": np.array(indices, np.int32),
         "image": [Frame(m.data.tobytes(), m.format.split(";")[0].strip() or "jpeg") for m in msgs],
-    })
+    }))
+
+
+def _frames_from_messages(stream: str, messages: dict[str, list[Any]], sequences: dict[str, list[int]]
+                          ) -> pd.DataFrame:
+    (topic,) = FRAMES.topics_of(stream)
+    return frames_from_messages(messages.get(topic.name, []), sequences.get(topic.name, []))
+
+
+def _episode_level(stream: str, messages: dict[str, list[Any]], sequences: dict[str, list[int]]) -> pd.DataFrame:
+    raise KeyError(f"{stream} is read from the episode's metadata, not from its messages")
+
+
+CODECS: dict[str, Codec] = {
+    FRAMES.name: Codec(None, _frames_from_messages),
+    IMU.name: Codec(_imu_messages, _imu_from_messages),
+    DISPLACEMENT.name: Codec(_displacement_messages, _displacement_from_messages),
+    JOINTS.name: Codec(_joint_messages, _joints_from_messages),
+    TAXELS.name: Codec(_taxel_messages, _taxels_from_messages),
+    PHASES.name: Codec(None, _episode_level),
+}
+assert set(CODECS) == {k.name for k in KINDS}, "every stream kind has its codec"
 
 
 # --- episode-level ---------------------------------------------------------------------------
 
 def phase_messages(episode: Episode) -> Iterator[Message]:
     """Yields one ``GraspPhase`` per phase, logged at its start."""
-    phase = _types()[PHASES[1]]
+    (topic,) = PHASES.topics_of(PHASES.name)
+    phase = _types()[topic.type]
     for name, (start, end) in episode.phases.items():
-        yield start, *PHASES, phase(
-            header=_header(start, "phases"), name=name, start=time_of(start), end=time_of(end),
+        yield Message(start, topic.name, topic.type, phase(
+            header=_header(start, PHASES.name), name=name, start=time_of(start), end=time_of(end),
             method=episode.phases_method or "",
-        )
+        ))
 
 
 def episode_info_message(episode: Episode, t_ns: int) -> Message:
     """Returns the ``EpisodeInfo`` message of an episode, logged at ``t_ns``."""
-    info = _types()[EPISODE_INFO[1]](
-        header=_header(t_ns, "episode"),
+    info = _types()[EPISODE_INFO.type](
+        header=_header(t_ns, EPISODE_FRAME_ID),
         episode_id=episode.episode_id,
         source=episode.source,
         object=episode.object or "",
@@ -320,4 +356,18 @@ def episode_info_message(episode: Episode, t_ns: int) -> Message:
         prototype=-1 if episode.prototype is None else episode.prototype,
         meta_json=json.dumps(episode.meta, sort_keys=True),
     )
-    return t_ns, *EPISODE_INFO, info
+    return Message(int(t_ns), EPISODE_INFO.name, EPISODE_INFO.type, info)
+
+
+def episode_messages(episode: Episode, first_ns: int | None) -> list[Message]:
+    """The episode-level messages in time order: ``EpisodeInfo`` first, at the episode's start
+    (its first sample or the start of its first phase, whichever is earlier), then one
+    ``GraspPhase`` per phase at its start.
+
+    Args:
+        episode: The episode.
+        first_ns: The time of its first sample (``None``: it has none).
+    """
+    starts = [t for t in (first_ns, *(start for start, _ in episode.phases.values())) if t is not None]
+    phases = sorted(phase_messages(episode), key=lambda m: m.t_ns)
+    return [episode_info_message(episode, min(starts, default=0)), *phases]

@@ -60,7 +60,8 @@ with them the outcome of a trial, do not depend on the recording length):
   row-major; the palm uses the same indexing with 7 mm cells. Strain: ``0.12 / N · (F_i + 0.5·T_i)``
   (normal and tangential load of the finger) plus an offset of 0.02–0.05 and noise of 0.004. Joint
   positions carry 0.2 mrad of noise; velocities are the derivative of the motion.
-* **Assessment.** ``q = λ_t Σ ln(t_i + 1) + λ_s Σ ln(s_i + 1)`` (CONTRACT §3 defaults) is computed
+* **Assessment.** ``q = λ_t Σ ln(t_i + 1) + λ_s Σ ln(s_i + 1)``
+  (:func:`tactile_data.assessment.grasp_quality` with its defaults, CONTRACT §3) is computed
   from the written values: ``q_closed`` at the end of the closing, ``q_final`` at the last sample.
   Holding grasps keep ``q_final`` well above 0.6, dropped ones fall to about 0.1; a grasp that
   slid a little but stayed can land either side (the experimenter's label says unstable).
@@ -76,51 +77,54 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, is_dataclass
-from functools import cache
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rosbags.typesys.store import Typestore
 
-from tactile_data.schemas import own_types, typestore
-from tactile_data.synth.exo import min_jerk
+from tactile_data.assessment import AssessmentParams, grasp_quality
+from tactile_data.synth.bags import BagWriter, ros1_typestore
 from tactile_data.synth.hands import (
-    DENSE_DT_S,
     Chain,
     Closure,
     CsvRows,
     Dynamics,
+    HandPlan,
     cell_subsamples,
-    clear_outputs,
     close_finger,
     finger_frames,
-    min_jerk_pos,
+    lift_truth,
+    margin_truth,
     object_section,
     outcome,
     patch_cells,
     settled_contact_mm,
     simulate_lift,
+    write_csv_rows,
+    write_hand_session,
+)
+from tactile_data.synth.hands import Section as Section  # re-exported: tests import it from here
+from tactile_data.synth.motion import (
+    DENSE_DT_S,
+    log_uniform,
+    min_jerk,
+    min_jerk_pos,
     time_of_travel,
     travel_at,
     uniform,
-    write_csv_rows,
-    write_session,
 )
-from tactile_data.synth.hands import Section as Section  # re-exported: tests import it from here
-from tactile_data.synth.sessions import assign_objects
+from tactile_data.synth.sessions import Clock, assign_objects, clear_outputs
 from tactile_data.units import STANDARD_GRAVITY as G
 
 __all__ = [
     "ASSESSMENT",
     "CATALOGUE",
+    "FINGERS",
     "JOINT_NAMES",
     "STORAGES",
     "TOPICS",
     "BarrettObject",
-    "grasp_quality",
     "synth_barrett_session",
 ]
 
@@ -139,30 +143,9 @@ PADS = ("finger1", "finger2", "finger3", "palm")
 PAD_ROWS, PAD_COLS = 8, 3  # cells along / across a finger (the message's 3 x 8 grid is across x along)
 CELLS = PAD_ROWS * PAD_COLS
 
-# Default grasp assessment of CONTRACT §3 (Guo et al. eq. 2), n = 3 fingers.
-ASSESSMENT: dict[str, float] = {"t_star": 2.0, "s_star": 0.5, "k_t": 6.0, "k_s": 6.0, "threshold": 0.6}
-
-
-def grasp_quality(t_max: np.ndarray, strain: np.ndarray, *, t_star: float = 2.0, s_star: float = 0.5,
-                  k_t: float | None = None, k_s: float | None = None) -> np.ndarray:
-    """The grasp assessment value ``q = λ_t Σ ln(t_i + 1) + λ_s Σ ln(s_i + 1)``.
-
-    Args:
-        t_max: Each finger's largest cell (N/cm²), shape ``(..., n)``.
-        strain: Each finger's strain, shape ``(..., n)``.
-        t_star, s_star: Thresholds; ``λ_t = 1 / (k_t ln(t* + 1))``, ``λ_s = 1 / (k_s ln(s* + 1))``.
-        k_t, k_s: Weights; default ``2n``.
-
-    Returns:
-        ``q`` with the leading shape of the inputs.
-    """
-    t_max, strain = np.asarray(t_max, float), np.asarray(strain, float)
-    n = t_max.shape[-1]
-    k_t = 2.0 * n if k_t is None else k_t
-    k_s = 2.0 * n if k_s is None else k_s
-    lam_t = 1.0 / (k_t * math.log(t_star + 1.0))
-    lam_s = 1.0 / (k_s * math.log(s_star + 1.0))
-    return lam_t * np.log1p(t_max).sum(-1) + lam_s * np.log1p(strain).sum(-1)
+FINGERS = 3
+# The grasp assessment (Guo et al. eq. 2) with tactile_data.assessment's defaults for 3 fingers.
+ASSESSMENT = AssessmentParams()
 
 
 # --------------------------------------------------------------------------------------------
@@ -297,42 +280,21 @@ class FingerPlan:
 
 
 @dataclass
-class TrialPlan:
-    """Everything drawn and derived for one trial; times in seconds from the start of the recording."""
+class TrialPlan(HandPlan):
+    """Everything drawn and derived for one Barrett trial (besides what every hand trial has);
+    ``offset_mm`` is x toward finger 3, z along the ideal object axis."""
 
-    name: str
-    index: int
     obj: BarrettObject
-    operator: str
     labelled: bool
-    start_time_ns: int
-    duration_s: float
-    scale: float
     spread_rad: float
-    offset_mm: tuple[float, float]  # object centre relative to the hand centre (x: toward finger 3)
     misalignment_rad: float
-    standoff_mm: float
     grasp_px: tuple[float, float]
     angle_deg: float
     grip_force_n: float
-    mu: float
-    load_factor: float
-    closing_onset_s: float
-    closing_speed: float
-    closing_ramp_s: float
-    squeeze_s: float
     fingers: list[FingerPlan]
-    palm_force_n: float
-    palm_centre_mm: tuple[float, float]
-    closing_end_s: float
-    lift_onset_s: float
-    lift_duration_s: float
-    lift_height_m: float
     swing_onset_s: float
     swing_frequency_hz: float
     swing_amplitude_m: float
-    empty_closure: float
-    noise_seed: tuple[int, ...]
 
     @property
     def swing_end_s(self) -> float:
@@ -381,7 +343,7 @@ def plan_trial(index: int, obj: BarrettObject, r: np.random.Generator, start_ns:
     standoff = uniform(r, p["standoff_mm"])
     spread = math.radians(60.0) if obj.shape == "sphere" else abs(float(r.normal(0.0, 0.03)))
     # Forces: the squeeze F; the fingers' normal forces sum to 2F.
-    grip = float(np.exp(r.uniform(math.log(p["grip_force_n"][0]), math.log(p["grip_force_n"][1]))))
+    grip = log_uniform(r, p["grip_force_n"])
     if obj.shape == "sphere":
         forces = [2.0 * grip / 3.0] * 3
     else:
@@ -653,70 +615,41 @@ def sample_block(plan: TrialPlan, dyn: Dynamics, noise: SensorNoise, k0: int, k1
 # --------------------------------------------------------------------------------------------
 
 
-@cache
-def ros1_typestore() -> Typestore:
-    """ROS 1 Noetic types plus ``bhand_controller/msg/TactileArray`` (its Header with ``seq``)."""
-    store = get_typestore(Stores.ROS1_NOETIC)
-    store.register(get_types_from_msg(own_types()[TACTILE_TYPE], TACTILE_TYPE))
-    return store
-
-
 class BagSink:
-    """Streams tactile arrays and joint states into a ROS 1 or ROS 2 bag."""
+    """Streams tactile arrays and joint states into a ROS 1 or ROS 2 bag (sqlite3 or MCAP).
+
+    ROS 1 bags use the ROS 1 (Noetic) definitions, whose Header carries ``seq``, as the real
+    driver's bags do.
+    """
 
     def __init__(self, path: Path, storage: str, effort_joints: Sequence[int]) -> None:
-        self.storage = storage
         self.seq = 0
         self.effort_joints = list(effort_joints)
-        if storage == "ros1":
-            from rosbags.rosbag1 import Writer as Writer1
-
-            self.store = ros1_typestore()
-            self.writer: Any = Writer1(path)
-            self.serialize = self.store.serialize_ros1
-        else:
-            from rosbags.rosbag2 import StoragePlugin
-            from rosbags.rosbag2 import Writer as Writer2
-
-            plugin = StoragePlugin.SQLITE3 if storage == "ros2" else StoragePlugin.MCAP
-            self.store = typestore()
-            self.writer = Writer2(path, version=9, storage_plugin=plugin)
-            self.serialize = self.store.serialize_cdr
-        self.writer.open()
-        self.tact = self.writer.add_connection(TOPICS["taxels"], TACTILE_TYPE, typestore=self.store)
-        self.joints = self.writer.add_connection(TOPICS["joints"], JOINT_TYPE, typestore=self.store)
-        types = self.store.types
-        self.Header = types["std_msgs/msg/Header"]
-        self.Time = types["builtin_interfaces/msg/Time"]
-        self.Tactile = types[TACTILE_TYPE]
-        self.JointState = types[JOINT_TYPE]
-        assert is_dataclass(self.Header)  # rosbags builds its message types as dataclasses
-        self.has_seq: bool = "seq" in self.Header.__dataclass_fields__
-
-    def _header(self, t_ns: int, frame_id: str) -> Any:
-        stamp = self.Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
-        if self.has_seq:
-            return self.Header(seq=self.seq, stamp=stamp, frame_id=frame_id)
-        return self.Header(stamp=stamp, frame_id=frame_id)
+        self.bag = BagWriter(path, storage, store=ros1_typestore(TACTILE_TYPE) if storage == "ros1" else None)
+        self.tact = self.bag.add(TOPICS["taxels"], TACTILE_TYPE)
+        self.joints = self.bag.add(TOPICS["joints"], JOINT_TYPE)
+        self.Tactile = self.bag.types[TACTILE_TYPE]
+        self.JointState = self.bag.types[JOINT_TYPE]
 
     def write(self, block: Block, latency_ns: np.ndarray) -> None:
         names = list(JOINT_NAMES)
         effort = np.zeros(len(JOINT_NAMES))
+        header = self.bag.header
         for i in range(len(block.tactile_t_ns)):
             t_tact, t_joint = int(block.tactile_t_ns[i]), int(block.joint_t_ns[i])
             cells = block.taxels[i]
-            msg = self.Tactile(header=self._header(t_tact, "bhand_palm_link"), finger1=cells[0], finger2=cells[1],
-                               finger3=cells[2], palm=cells[3])
-            self.writer.write(self.tact, t_tact + int(latency_ns[i, 0]), self.serialize(msg, TACTILE_TYPE))
+            msg = self.Tactile(header=header(t_tact, "bhand_palm_link", self.seq), finger1=cells[0],
+                               finger2=cells[1], finger3=cells[2], palm=cells[3])
+            self.bag.write(self.tact, t_tact + int(latency_ns[i, 0]), msg)
             effort = effort.copy()
             effort[self.effort_joints] = block.strain[i]
-            js = self.JointState(header=self._header(t_joint, ""), name=names, position=block.position[i],
+            js = self.JointState(header=header(t_joint, "", self.seq), name=names, position=block.position[i],
                                  velocity=block.velocity[i], effort=effort)
-            self.writer.write(self.joints, t_joint + int(latency_ns[i, 1]), self.serialize(js, JOINT_TYPE))
+            self.bag.write(self.joints, t_joint + int(latency_ns[i, 1]), js)
             self.seq += 1
 
     def close(self) -> None:
-        self.writer.close()
+        self.bag.close()
 
 
 class CsvSink(CsvRows):
@@ -735,6 +668,17 @@ class CsvSink(CsvRows):
 
 
 OUTPUT_NAMES = ("grasp.bag", "grasp", "barrett.csv")
+
+
+def assess(block: Block, k: int) -> float:
+    """q of sample ``k`` of a block, from the values as written (each finger's largest cell, its strain)."""
+    return grasp_quality(block.taxels[k, :FINGERS].max(axis=1), block.strain[k], ASSESSMENT)
+
+
+def q_label(q_closed: float, q_final: float) -> str:
+    """The label the converter's assessment gives a trial of these q (Guo et al.: above the
+    threshold when closed and still at the end)."""
+    return "stable" if ASSESSMENT.stable_grasp(q_closed, q_final) else "unstable"
 
 
 def write_trial(trial_dir: Path, plan: TrialPlan, dyn: Dynamics, storage: str, rate_hz: float,
@@ -756,11 +700,10 @@ def write_trial(trial_dir: Path, plan: TrialPlan, dyn: Dynamics, storage: str, r
             block = sample_block(plan, dyn, noise, k0, k1, rate_hz)
             latency = latency_rng.uniform(0.02, 0.15, (k1 - k0, 2)) / rate_hz * 1e9
             sink.write(block, latency)
-            q = grasp_quality(block.taxels[:, :3].max(axis=2), block.strain)
             if k0 <= closed_k < k1:
-                q_closed = float(q[closed_k - k0])
+                q_closed = assess(block, closed_k - k0)
             if k1 == n_samples:
-                q_final = float(q[-1])
+                q_final = assess(block, -1)
             if progress is not None:
                 progress(k1 - k0)
     finally:
@@ -769,34 +712,24 @@ def write_trial(trial_dir: Path, plan: TrialPlan, dyn: Dynamics, storage: str, r
 
 
 def trial_ground_truth(plan: TrialPlan, dyn: Dynamics, assessed: dict[str, Any]) -> dict[str, Any]:
-    start = plan.start_time_ns
-    end = start + int(round(plan.duration_s * 1e9))
-    to_ns = lambda s: start + int(round(s * 1e9))  # noqa: E731
-    close, lift = to_ns(plan.closing_onset_s), to_ns(plan.lift_onset_s)
-    stable = plan.capacity_n >= dyn.peak_demand_n
-    q_label = "stable" if assessed["q_final"] > ASSESSMENT["threshold"] else "unstable"
-    label = "stable" if stable else "unstable"
+    clock = Clock(plan.start_time_ns, plan.duration_s)
+    label = "stable" if plan.capacity_n >= dyn.peak_demand_n else "unstable"
+    assessed_label = q_label(assessed["q_closed"], assessed["q_final"])
     return {
         "object": plan.obj.name,
         "label": label,
         "label_in_trial_json": plan.labelled,
         "q_closed": assessed["q_closed"],
         "q_final": assessed["q_final"],
-        "q_label": q_label,
-        "q_agrees": q_label == label,
+        "q_label": assessed_label,
+        "q_agrees": assessed_label == label,
         "operator": plan.operator,
-        "start_time_ns": start,
-        "end_time_ns": end,
-        "phases": {"approach": [start, close], "grasp": [close, lift], "lift": [lift, end]},
-        "contact_ns": [None if f.contact_time_s is None else to_ns(f.contact_time_s) for f in plan.fingers],
-        "closing_end_ns": to_ns(plan.closing_end_s),
-        "lift_end_ns": to_ns(plan.lift_onset_s + plan.lift_duration_s),
-        "swing_ns": [to_ns(plan.swing_onset_s), to_ns(plan.swing_end_s)],
-        "drop_ns": None if dyn.drop_s is None else to_ns(dyn.drop_s),
-        "dropped": dyn.drop_s is not None,
-        "slip_mm": float(dyn.slip_mm[-1]),
-        "slide_length_mm": dyn.slide_length_mm,
-        "object_params": {**asdict(plan.obj), "friction_effective": plan.mu},
+        **clock.recording(plan.closing_onset_s, plan.lift_onset_s),
+        "contact_ns": [None if f.contact_time_s is None else clock.ns(f.contact_time_s) for f in plan.fingers],
+        "closing_end_ns": clock.ns(plan.closing_end_s),
+        "lift_end_ns": clock.ns(plan.lift_onset_s + plan.lift_duration_s),
+        "swing_ns": [clock.ns(plan.swing_onset_s), clock.ns(plan.swing_end_s)],
+        **lift_truth(clock, dyn, plan.obj, plan.mu),
         "grip_params": {
             "grip_force_n": plan.grip_force_n,
             "finger_force_n": [f.force_n for f in plan.fingers],
@@ -808,16 +741,12 @@ def trial_ground_truth(plan: TrialPlan, dyn: Dynamics, assessed: dict[str, Any])
             "closed_joints_rad": [[float(v) for v in f.closure.final] for f in plan.fingers],
             "pad_contact_mm": [list(f.pad_centre_mm) if f.touches else None for f in plan.fingers],
             "breakaway": [bool(f.touches and len(f.closure.contacts) > 1) for f in plan.fingers],
-            "load_factor": plan.load_factor,
-            "capacity_n": plan.capacity_n,
-            "peak_demand_n": dyn.peak_demand_n,
-            "stable_margin": plan.capacity_n / dyn.peak_demand_n - 1.0,
+            **margin_truth(plan.load_factor, plan.capacity_n, dyn),
             "lift_height_m": plan.lift_height_m,
             "swing_frequency_hz": plan.swing_frequency_hz,
             "swing_amplitude_m": plan.swing_amplitude_m,
         },
     }
-
 
 
 def synth_barrett_session(
@@ -866,6 +795,7 @@ def synth_barrett_session(
         })
         return truth, meta
 
-    return write_session(out, source="barrett", storages=STORAGES, episodes=episodes, seed=seed,
-                         duration_s=duration_s, rate_hz=rate_hz, storage=storage, plans=plan_session, trial=trial,
-                         parameters={"topics": TOPICS, "assessment": ASSESSMENT, "physics": PHYSICS})
+    return write_hand_session(out, source="barrett", storages=STORAGES, episodes=episodes, seed=seed,
+                              duration_s=duration_s, rate_hz=rate_hz, storage=storage, plans=plan_session,
+                              trial=trial, parameters={"topics": TOPICS, "assessment": ASSESSMENT.used(FINGERS),
+                                                       "physics": PHYSICS})

@@ -34,7 +34,7 @@ Physics of one trial (times are for a 7 s recording; shorter recordings compress
   (from the quaternion derivative); angles and quaternion from the same orientation; magnetometer =
   rotated earth field plus hard-iron offset in counts; temperature 30–36 °C warming over the
   session. White noise and biases on everything. Encoded to raw WitMotion bytes by
-  :func:`tactile_data.converters.witmotion.encode_imu_bin`; a fraction ``imu_corruption`` of the
+  :func:`tactile_data.converters.witmotion_packets.encode_imu_bin`; a fraction ``imu_corruption`` of the
   packets is damaged (a flipped byte, or garbage bytes inserted into the packet) such that each
   damaged packet fails its checksum; ``imu.bin.times.csv`` logs one host arrival time per serial
   read (every 2–4 samples).
@@ -57,7 +57,6 @@ frame by frame; nothing holds a whole video in memory.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -67,10 +66,18 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.witmotion import COLUMNS, encode_imu_bin
+from tactile_data.converters.witmotion_packets import (
+    COLUMNS,
+    HEADER,
+    KNOWN_TYPES,
+    PACKET_SIZE,
+    checksum_ok,
+    encode_imu_bin,
+)
 from tactile_data.frames import CROP_FRACTION
 from tactile_data.opencv import cv2
-from tactile_data.synth.sessions import assign_objects
+from tactile_data.synth.motion import DENSE_DT_S, log_uniform, min_jerk, min_jerk_peak_accel, stick_slip, uniform
+from tactile_data.synth.sessions import Clock, assign_objects, check_arguments, write_session
 from tactile_data.units import STANDARD_GRAVITY as G
 
 __all__ = [
@@ -82,7 +89,6 @@ __all__ = [
 
 NOMINAL_DURATION_S = 7.0  # the paper's recording length; the timeline below is for it
 SENSOR_FIELD_MM = 36.0  # membrane diameter seen by the camera inside the crop
-DENSE_DT_S = 0.001  # step of the physics simulation
 
 
 # --------------------------------------------------------------------------------------------
@@ -161,28 +167,6 @@ PHYSICS: dict[str, Any] = {
 
 
 # --------------------------------------------------------------------------------------------
-# Minimum-jerk profile
-# --------------------------------------------------------------------------------------------
-
-
-def min_jerk(t: np.ndarray | float, t0: float, duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Minimum-jerk 0→1 transition starting at ``t0``.
-
-    Returns:
-        Position (0..1), velocity (1/s) and acceleration (1/s²) at ``t``.
-    """
-    tau = np.clip((np.asarray(t, dtype=float) - t0) / duration, 0.0, 1.0)
-    inside = (tau > 0.0) & (tau < 1.0)
-    pos = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
-    vel = np.where(inside, 30.0 * tau**2 * (1.0 - tau) ** 2, 0.0) / duration
-    acc = np.where(inside, 60.0 * tau * (1.0 - 3.0 * tau + 2.0 * tau**2), 0.0) / duration**2
-    return pos, vel, acc
-
-
-MIN_JERK_PEAK_ACCEL = 10.0 * math.sqrt(3.0) / 3.0  # max of s''(τ), at τ = (3 - √3) / 6
-
-
-# --------------------------------------------------------------------------------------------
 # Trial plan
 # --------------------------------------------------------------------------------------------
 
@@ -217,7 +201,7 @@ class TrialPlan:
 
     @property
     def lift_peak_accel(self) -> float:
-        return MIN_JERK_PEAK_ACCEL * self.lift_height_m / self.lift_duration_s**2
+        return min_jerk_peak_accel(self.lift_height_m, self.lift_duration_s)
 
     @property
     def stable_margin(self) -> float:
@@ -234,10 +218,6 @@ class TrialPlan:
         return self.obj.width_mm - self.grip_force_n / self.stiffness_n_per_mm
 
 
-def _uniform(rng: np.random.Generator, bounds: list[float], scale: float = 1.0) -> float:
-    return float(rng.uniform(bounds[0], bounds[1])) * scale
-
-
 def plan_session(episodes: int, seed: int, duration_s: float) -> list[TrialPlan]:
     """Draws objects, start times and all per-trial parameters of a session."""
     rng = np.random.default_rng([seed, 0xE70])
@@ -252,13 +232,13 @@ def plan_session(episodes: int, seed: int, duration_s: float) -> list[TrialPlan]
         r = np.random.default_rng([seed, 0xE71, i])
         obj = CATALOGUE[int(assignment[i])]
         operator = OPERATORS[int(r.integers(0, len(OPERATORS)))]
-        closing_onset = _uniform(r, p["closing_onset_s"], scale)
-        closing_duration = _uniform(r, p["closing_duration_s"], scale)
-        lift_onset = closing_onset + closing_duration + _uniform(r, p["hold_s"], scale)
+        closing_onset = uniform(r, p["closing_onset_s"], scale)
+        closing_duration = uniform(r, p["closing_duration_s"], scale)
+        lift_onset = closing_onset + closing_duration + uniform(r, p["hold_s"], scale)
         reach_start = float(r.uniform(0.1, 0.4)) * scale
         reach_end = closing_onset - float(r.uniform(0.05, 0.25)) * scale
-        force = float(np.exp(r.uniform(math.log(p["grip_force_n"][0]), math.log(p["grip_force_n"][1]))))
-        stiffness = _uniform(r, p["stiffness_n_per_mm"])
+        force = log_uniform(r, p["grip_force_n"])
+        stiffness = uniform(r, p["stiffness_n_per_mm"])
         offset = (float(r.normal(0.0, 2.5)), float(r.normal(-1.0, 2.5)))
         angle = float(r.normal(0.0, math.radians(8.0)))
         plans.append(
@@ -273,16 +253,16 @@ def plan_session(episodes: int, seed: int, duration_s: float) -> list[TrialPlan]
                 load_factor=float(r.normal(*p["load_factor"])),
                 grip_force_n=force,
                 stiffness_n_per_mm=stiffness,
-                open_width_mm=_uniform(r, p["open_width_mm"]),
+                open_width_mm=uniform(r, p["open_width_mm"]),
                 reach_start_s=reach_start,
                 reach_duration_s=max(0.2 * scale, reach_end - reach_start),
-                reach_distance_m=_uniform(r, p["reach_distance_m"]),
+                reach_distance_m=uniform(r, p["reach_distance_m"]),
                 heading_rad=float(r.uniform(-math.pi, math.pi)),
                 closing_onset_s=closing_onset,
                 closing_duration_s=closing_duration,
                 lift_onset_s=lift_onset,
-                lift_duration_s=_uniform(r, p["lift_duration_s"], scale),
-                lift_height_m=_uniform(r, p["lift_height_m"]),
+                lift_duration_s=uniform(r, p["lift_duration_s"], scale),
+                lift_height_m=uniform(r, p["lift_height_m"]),
                 min_opening_mm=float(r.uniform(2.0, 6.0)),
                 contact_offset_mm=offset,
                 contact_angle_rad=angle,
@@ -350,33 +330,14 @@ def simulate_gripper(plan: TrialPlan) -> Dynamics:
     transfer = np.clip((t - plan.lift_onset_s) / (p["load_transfer_s"] * min(1.0, plan.duration_s / 7)), 0, 1)
     demand = transfer * obj.mass_kg * (G + a_hand) * plan.load_factor  # N, downward on the object
     static = 2.0 * plan.mu * force
-    kinetic_ratio = p["kinetic_ratio"]
-    damping = p["slip_damping_per_s"]
+    lift = int(plan.lift_onset_s / DENSE_DT_S)
+    held = stick_slip(demand[lift:], static[lift:], mass_kg=obj.mass_kg, slide_length_mm=obj.slide_length_mm,
+                      kinetic_ratio=p["kinetic_ratio"], damping_per_s=p["slip_damping_per_s"], contact_loss=False)
     slip = np.zeros(n)
+    slip[lift:] = held.slip_mm
     tangential = np.zeros(n)
-    v = x = 0.0
-    sliding = False
-    drop_i: int | None = None
-    for i in range(int(plan.lift_onset_s / DENSE_DT_S), n):
-        if drop_i is not None:
-            slip[i] = x
-            continue
-        if not sliding and demand[i] > static[i]:
-            sliding = True
-        if sliding:
-            friction = kinetic_ratio * static[i]
-            accel = (demand[i] - friction) / obj.mass_kg - damping * v  # m/s²
-            v = max(0.0, v + accel * DENSE_DT_S)
-            x += v * DENSE_DT_S * 1000.0
-            tangential[i] = 0.5 * min(demand[i], friction + obj.mass_kg * damping * v)
-            if v == 0.0 and demand[i] <= static[i]:
-                sliding = False
-            if x >= obj.slide_length_mm:
-                x = obj.slide_length_mm
-                drop_i = i
-        else:
-            tangential[i] = 0.5 * demand[i]
-        slip[i] = x
+    tangential[lift:] = 0.5 * held.tangential_n  # per jaw
+    drop_i = None if held.drop_index is None else lift + held.drop_index
 
     # Tapered objects let the jaws close while sliding; after a drop they snap shut.
     opening = opening - obj.taper_mm_per_mm * slip
@@ -549,20 +510,14 @@ def imu_samples(plan: TrialPlan, rate_hz: float, rng: np.random.Generator) -> pd
     )
 
 
-PACKET = 11
-KNOWN_TYPES = range(0x50, 0x5B)  # packet types a reader checks (and counts when they fail)
-
-
 def _damage_is_clean(probe: bytes, length: int) -> bool:
     """Whether the damaged packet (the first ``length`` bytes of ``probe``, followed by the next
     packet) reads as exactly one bad packet: its own header fails the checksum and no other
     0x55 + known type inside it starts a packet, good or bad."""
     for i in range(length):
-        if probe[i] != 0x55 or i + 1 >= len(probe) or probe[i + 1] not in KNOWN_TYPES:
+        if probe[i] != HEADER or i + 1 >= len(probe) or probe[i + 1] not in KNOWN_TYPES:
             continue
-        if i != 0:
-            return False
-        if i + PACKET <= len(probe) and (sum(probe[i : i + 10]) & 0xFF) == probe[i + 10]:
+        if i != 0 or checksum_ok(probe, i):
             return False
     return True
 
@@ -580,25 +535,25 @@ def corrupt_stream(
     Returns:
         The damaged bytes, the new offset of each sample's first packet and the damaged count.
     """
-    if len(data) % PACKET:
-        raise ValueError(f"IMU stream of {len(data)} bytes is not a whole number of {PACKET}-byte packets")
-    n_packets = len(data) // PACKET
+    if len(data) % PACKET_SIZE:
+        raise ValueError(f"IMU stream of {len(data)} bytes is not a whole number of {PACKET_SIZE}-byte packets")
+    n_packets = len(data) // PACKET_SIZE
     hit = rng.random(n_packets) < probability
     out = bytearray()
     new_start = np.empty(n_packets, dtype=np.int64)
-    garbage_values = np.array([b for b in range(256) if b != 0x55], dtype=np.uint8)
+    garbage_values = np.array([b for b in range(256) if b != HEADER], dtype=np.uint8)
     damaged_count = 0
     for j in range(n_packets):
-        packet = data[j * PACKET : (j + 1) * PACKET]
+        packet = data[j * PACKET_SIZE : (j + 1) * PACKET_SIZE]
         new_start[j] = len(out)
         if not hit[j]:
             out += packet
             continue
-        nxt = data[(j + 1) * PACKET : (j + 2) * PACKET]
+        nxt = data[(j + 1) * PACKET_SIZE : (j + 2) * PACKET_SIZE]
         chosen = packet
         for _ in range(64):
             damaged = bytearray(packet)
-            pos = int(rng.integers(2, PACKET))
+            pos = int(rng.integers(2, PACKET_SIZE))
             if rng.random() < 0.5:
                 damaged[pos] ^= int(rng.integers(1, 256))
             else:
@@ -608,7 +563,7 @@ def corrupt_stream(
                 damaged_count += 1
                 break
         out += chosen
-    offsets = new_start[np.asarray(sample_offsets, dtype=np.int64) // PACKET]
+    offsets = new_start[np.asarray(sample_offsets, dtype=np.int64) // PACKET_SIZE]
     return bytes(out), offsets, damaged_count
 
 
@@ -875,23 +830,16 @@ def write_camera(
 
 
 def trial_ground_truth(plan: TrialPlan, dyn: Dynamics, damaged: int) -> dict[str, Any]:
-    start = plan.start_time_ns
-    end = start + int(round(plan.duration_s * 1e9))
-    close = start + int(round(plan.closing_onset_s * 1e9))
-    lift = start + int(round(plan.lift_onset_s * 1e9))
-    to_ns = lambda s: start + int(round(s * 1e9))  # noqa: E731
+    clock = Clock(plan.start_time_ns, plan.duration_s)
     return {
         "object": plan.obj.name,
         "label": "stable" if plan.stable else "unstable",
         "operator": plan.operator,
-        "start_time_ns": start,
-        "end_time_ns": end,
-        "phases": {"approach": [start, close], "grasp": [close, lift], "lift": [lift, end]},
-        "contact_ns": to_ns(dyn.contact_s),
-        "closing_end_ns": to_ns(dyn.closing_end_s),
-        "lift_end_ns": to_ns(plan.lift_onset_s + plan.lift_duration_s),
-        "drop_ns": None if dyn.drop_s is None else to_ns(dyn.drop_s),
-        "dropped": dyn.drop_s is not None,
+        **clock.recording(plan.closing_onset_s, plan.lift_onset_s),
+        "contact_ns": clock.ns(dyn.contact_s),
+        "closing_end_ns": clock.ns(dyn.closing_end_s),
+        "lift_end_ns": clock.ns(plan.lift_onset_s + plan.lift_duration_s),
+        **clock.drop(dyn.drop_s),
         "mass_kg": plan.obj.mass_kg,
         "friction": plan.mu,
         "friction_nominal": plan.obj.friction,
@@ -907,10 +855,6 @@ def trial_ground_truth(plan: TrialPlan, dyn: Dynamics, damaged: int) -> dict[str
         "imu_corrupted_packets": damaged,
         "stable_margin": plan.stable_margin,
     }
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    path.write_text(json.dumps(obj, indent=2) + "\n", encoding="utf-8")
 
 
 def synth_exo_session(
@@ -950,21 +894,15 @@ def synth_exo_session(
     """
     if codec not in CODECS:
         raise ValueError(f"codec must be one of {sorted(CODECS)}, not {codec!r}")
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, not {episodes}")
+    check_arguments(episodes=episodes)
     if width < 16 or height < 16:
         raise ValueError(f"frame size {width}x{height} is too small")
     if duration_s <= 1.0 or fps <= 0 or imu_rate_hz <= 0:
         raise ValueError("duration_s must be > 1 s, fps and imu_rate_hz > 0")
     if not 0.0 <= imu_corruption <= 1.0:
         raise ValueError(f"imu_corruption must be within [0, 1], not {imu_corruption}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    plans = plan_session(episodes, seed, duration_s)
-    trials: dict[str, Any] = {}
-    for plan in plans:
-        trial_dir = out / plan.name
-        trial_dir.mkdir(exist_ok=True)
+
+    def trial(trial_dir: Path, plan: TrialPlan) -> tuple[dict[str, Any], dict[str, Any]]:
         dyn = simulate_gripper(plan)
         for jaw in (0, 1):
             write_camera(
@@ -982,38 +920,26 @@ def synth_exo_session(
             if plan.stable
             else ("object slipped out during the lift" if truth["dropped"] else "object slipped during the lift")
         )
-        _write_json(
-            trial_dir / "trial.json",
-            {
-                "object": plan.obj.name,
-                "label": truth["label"],
-                "operator": plan.operator,
-                "start_time_ns": plan.start_time_ns,
-                "imu_rate_hz": imu_rate_hz,
-                "notes": f"synthetic exoskeleton trial: {notes}",
-            },
-        )
-        trials[plan.name] = truth
-    labels = pd.DataFrame(
-        [(name, v["object"], v["label"]) for name, v in trials.items()], columns=["trial", "object", "label"]
-    )
-    labels.to_csv(out / "labels.csv", index=False, lineterminator="\n")
-    ground_truth = {
-        "source": "exo",
-        "seed": seed,
-        "parameters": {
-            "episodes": episodes,
-            "seed": seed,
-            "width": width,
-            "height": height,
-            "fps": fps,
-            "duration_s": duration_s,
+        return truth, {
+            "object": plan.obj.name,
+            "label": truth["label"],
+            "operator": plan.operator,
+            "start_time_ns": plan.start_time_ns,
             "imu_rate_hz": imu_rate_hz,
-            "codec": codec,
-            "imu_corruption": imu_corruption,
-            "physics": PHYSICS,
-        },
-        "trials": trials,
+            "notes": f"synthetic exoskeleton trial: {notes}",
+        }
+
+    parameters = {
+        "episodes": episodes,
+        "seed": seed,
+        "width": width,
+        "height": height,
+        "fps": fps,
+        "duration_s": duration_s,
+        "imu_rate_hz": imu_rate_hz,
+        "codec": codec,
+        "imu_corruption": imu_corruption,
+        "physics": PHYSICS,
     }
-    _write_json(out / "ground_truth.json", ground_truth)
-    return ground_truth
+    return write_session(out, source="exo", seed=seed, parameters=parameters,
+                         plans=plan_session(episodes, seed, duration_s), trial=trial)

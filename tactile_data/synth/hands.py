@@ -1,28 +1,25 @@
 """What the Barrett and Robotiq hand synthesisers share.
 
 Planar finger kinematics against an object's section, Hertz-like contact patches on taxel pads,
-the stick-slip simulation of the lift, and the writing of a session (trial folders, ``trial.json``,
-``labels.csv``, ``ground_truth.json``).
+the lift's stick-slip (:func:`tactile_data.synth.motion.stick_slip` under the weight and the hand's
+accelerations), CSV rows, and a hand session's arguments and parameters (the session itself:
+:func:`tactile_data.synth.sessions.write_session`).
 """
 
 from __future__ import annotations
 
 import io
-import json
 import math
-import shutil
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-import pandas as pd
 
-from tactile_data.synth.exo import min_jerk
+from tactile_data.synth.motion import DENSE_DT_S, stick_slip
+from tactile_data.synth.sessions import Clock, P, check_arguments, write_session
 from tactile_data.units import STANDARD_GRAVITY as G
-
-DENSE_DT_S = 0.001  # step of the slip simulation
 
 
 class HandObject(Protocol):
@@ -36,6 +33,34 @@ class HandObject(Protocol):
     def height_mm(self) -> float: ...
     @property
     def length_mm(self) -> float: ...
+
+
+@dataclass
+class HandPlan:
+    """What every hand trial draws and derives; times in seconds from the start of the recording."""
+
+    name: str  # the trial's folder
+    index: int
+    operator: str
+    start_time_ns: int
+    duration_s: float
+    scale: float  # timeline compression of a short recording (1 at the nominal length)
+    standoff_mm: float  # the object's top below the palm
+    offset_mm: tuple[float, float]  # grasp position error (object centre relative to the hand centre)
+    mu: float  # effective friction (catalogue value times log-normal noise)
+    load_factor: float  # demand on the grasp per unit of weight
+    closing_onset_s: float
+    closing_speed: float  # motor speed (rad/s) after the ramp
+    closing_ramp_s: float
+    squeeze_s: float
+    palm_force_n: float
+    palm_centre_mm: tuple[float, float]
+    closing_end_s: float  # the fingers stopped and squeezed
+    lift_onset_s: float
+    lift_duration_s: float
+    lift_height_m: float
+    empty_closure: float  # joint 1 once the object dropped out
+    noise_seed: tuple[int, ...]
 
 
 # --------------------------------------------------------------------------------------------
@@ -215,19 +240,6 @@ def close_finger(chain: Chain, q0: Sequence[float], stages: Sequence[Sequence[fl
     return Closure(np.array(knots), np.array(q_knots), contacts, contact_travel)
 
 
-def travel_at(t: np.ndarray, onset: float, speed: float, ramp: float) -> np.ndarray:
-    """Motor travel (rad) at ``t``: still until ``onset``, then ``speed`` after a linear ramp-up."""
-    tau = np.maximum(np.asarray(t, float) - onset, 0.0)
-    return np.where(tau < ramp, speed * tau**2 / (2.0 * ramp), speed * (tau - 0.5 * ramp))
-
-
-def time_of_travel(travel: float, onset: float, speed: float, ramp: float) -> float:
-    """Inverse of :func:`travel_at`."""
-    if travel <= 0.5 * speed * ramp:
-        return onset + math.sqrt(2.0 * ramp * max(travel, 0.0) / speed)
-    return onset + travel / speed + 0.5 * ramp
-
-
 # --------------------------------------------------------------------------------------------
 # Contact patches
 # --------------------------------------------------------------------------------------------
@@ -279,18 +291,9 @@ def patch_cells(points: np.ndarray, centre: np.ndarray, axes: np.ndarray, angle:
     return peak[:, None] * profile.mean(axis=-1)
 
 
-def min_jerk_pos(t: np.ndarray, t0: float, duration: float) -> np.ndarray:
-    return min_jerk(t, t0, max(duration, 1e-6))[0]
-
-
 # --------------------------------------------------------------------------------------------
 # Object sections and contacts
 # --------------------------------------------------------------------------------------------
-
-def uniform(rng: np.random.Generator, bounds: list[float], scale: float = 1.0) -> float:
-    """A uniform draw from ``bounds``, times ``scale``."""
-    return float(rng.uniform(bounds[0], bounds[1])) * scale
-
 
 def finger_frames(spread: float) -> tuple[np.ndarray, np.ndarray]:
     """Outward directions and their in-palm normals of the three fingers at a spread angle."""
@@ -346,10 +349,10 @@ def settled_contact_mm(contact: Contact, section: Section, jitter_mm: float, *, 
     along = base_mm + gain_mm * (1.0 + math.sin(contact_angle(contact, section))) / 2.0 * size / 40.0 + jitter_mm
     return float(np.clip(along, 2.0, pad_mm - 2.0))
 
+
 # --------------------------------------------------------------------------------------------
 # Dynamics: lift and slip
 # --------------------------------------------------------------------------------------------
-
 
 
 @dataclass
@@ -373,8 +376,6 @@ class Dynamics:
                 np.where(before, 0.0, self.tangential_n[i]))
 
 
-
-
 def simulate_lift(lift_onset_s: float, end_s: float, *, mass_kg: float, load_factor: float, capacity_n: float,
                   slide_length_mm: float, accelerations: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                   load_transfer_s: float, kinetic_ratio: float, damping_per_s: float) -> Dynamics:
@@ -382,49 +383,22 @@ def simulate_lift(lift_onset_s: float, end_s: float, *, mass_kg: float, load_fac
 
     The demand ``λ(t)·m·|g + a(t)|·s`` (``λ`` the load moving from the table to the hand over
     ``load_transfer_s``) is held by static friction ``capacity·√(1 - x/L)``; beyond it the object
-    slides (kinetic friction, viscous damping) and drops out once it slid ``L``.
+    slides (kinetic friction, viscous damping) and drops out once it slid ``L``
+    (:func:`~tactile_data.synth.motion.stick_slip`).
     """
     t = np.arange(lift_onset_s, max(end_s, lift_onset_s + 2 * DENSE_DT_S), DENSE_DT_S)
     a_up, a_side = accelerations(t)
     transfer = np.clip((t - lift_onset_s) / load_transfer_s, 0.0, 1.0)
-    obj_mass, capacity0, slide_length = mass_kg, capacity_n, slide_length_mm
-    demand = transfer * obj_mass * np.hypot(G + a_up, a_side) * load_factor
-    n = len(t)
-    slip = np.zeros(n)
-    load = np.ones(n)
-    tangential = np.zeros(n)
-    v = x = 0.0
-    sliding = False
-    drop_i = None
-    kinetic = kinetic_ratio
-    damping = damping_per_s
-    for i in range(n):
-        w = math.sqrt(max(0.0, 1.0 - x / slide_length))
-        static = capacity0 * w
-        if drop_i is not None:
-            slip[i], load[i] = x, 0.0
-            continue
-        if not sliding and demand[i] > static:
-            sliding = True
-        if sliding:
-            friction = kinetic * static
-            v = max(0.0, v + ((demand[i] - friction) / obj_mass - damping * v) * DENSE_DT_S)
-            x += v * DENSE_DT_S * 1000.0
-            tangential[i] = min(demand[i], friction + obj_mass * damping * v)
-            if v == 0.0 and demand[i] <= static:
-                sliding = False
-            if x >= slide_length:
-                x, drop_i = slide_length, i
-        else:
-            tangential[i] = demand[i]
-        slip[i] = x
-        load[i] = math.sqrt(max(0.0, 1.0 - x / slide_length)) if drop_i is None else 0.0
-    return Dynamics(t, demand, slip, load, tangential, None if drop_i is None else float(t[drop_i]),
-                    slide_length, float(demand.max()))
+    demand = transfer * mass_kg * np.hypot(G + a_up, a_side) * load_factor
+    held = stick_slip(demand, capacity_n, mass_kg=mass_kg, slide_length_mm=slide_length_mm,
+                      kinetic_ratio=kinetic_ratio, damping_per_s=damping_per_s)
+    drop_s = None if held.drop_index is None else float(t[held.drop_index])
+    return Dynamics(t, demand, held.slip_mm, held.load, held.tangential_n, drop_s, slide_length_mm,
+                    float(demand.max()))
 
 
 # --------------------------------------------------------------------------------------------
-# Session writing
+# CSV rows and the session
 # --------------------------------------------------------------------------------------------
 
 
@@ -446,18 +420,16 @@ class CsvRows:
         self.f.close()
 
 
-def clear_outputs(trial_dir: Path, names: Iterable[str]) -> None:
-    """Removes a synthesiser's own outputs from an earlier run (a writer never overwrites)."""
-    for name in names:
-        path = trial_dir / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
+def lift_truth(clock: Clock, dyn: Dynamics, obj: Any, friction: float) -> dict[str, Any]:
+    """The lift's ground truth: the drop, the slip, and the object with its effective friction."""
+    return {**clock.drop(dyn.drop_s), "slip_mm": float(dyn.slip_mm[-1]), "slide_length_mm": dyn.slide_length_mm,
+            "object_params": {**asdict(obj), "friction_effective": friction}}
 
 
-def write_json(path: Path, obj: Any) -> None:
-    path.write_text(json.dumps(obj, indent=2) + "\n", encoding="utf-8")
+def margin_truth(load_factor: float, capacity_n: float, dyn: Dynamics) -> dict[str, Any]:
+    """How the grasp's friction capacity compares with the lift's peak demand (stable when >= 0)."""
+    return {"load_factor": load_factor, "capacity_n": capacity_n, "peak_demand_n": dyn.peak_demand_n,
+            "stable_margin": capacity_n / dyn.peak_demand_n - 1.0}
 
 
 def outcome(truth: dict[str, Any]) -> str:
@@ -467,11 +439,11 @@ def outcome(truth: dict[str, Any]) -> str:
     return "the object slipped out" if truth["dropped"] else "the object slipped"
 
 
-def write_session(out: Path, *, source: str, storages: Sequence[str], episodes: int, seed: int, duration_s: float,
-                  rate_hz: float, storage: str, plans: Callable[[int, int, float], list[Any]],
-                  trial: Callable[[Path, Any], tuple[dict[str, Any], dict[str, Any]]],
-                  parameters: dict[str, Any]) -> dict:
-    """Checks the arguments, writes every trial, ``labels.csv`` and ``ground_truth.json``.
+def write_hand_session(out: Path, *, source: str, storages: Sequence[str], episodes: int, seed: int,
+                       duration_s: float, rate_hz: float, storage: str, plans: Callable[[int, int, float], list[P]],
+                       trial: Callable[[Path, P], tuple[dict[str, Any], dict[str, Any]]],
+                       parameters: dict[str, Any]) -> dict:
+    """Checks a hand session's arguments and writes it (:func:`~tactile_data.synth.sessions.write_session`).
 
     Args:
         out: Session folder.
@@ -483,37 +455,14 @@ def write_session(out: Path, *, source: str, storages: Sequence[str], episodes: 
         parameters: Ground-truth parameters after the session's arguments.
 
     Returns:
-        The ground truth. ``labels.csv`` leaves the label empty where ``label_in_trial_json`` is false.
+        The ground truth.
 
     Raises:
         ValueError: On a bad argument.
     """
-    if storage not in storages:
-        raise ValueError(f"storage must be one of {', '.join(storages)}, not {storage!r}")
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, not {episodes}")
+    check_arguments(episodes=episodes, storage=storage, storages=storages)
     if duration_s < 2.0 or rate_hz <= 0:
         raise ValueError("duration_s must be >= 2 s and rate_hz > 0")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    trials: dict[str, Any] = {}
-    for plan in plans(episodes, seed, duration_s):
-        trial_dir = out / plan.name
-        trial_dir.mkdir(exist_ok=True)
-        truth, meta = trial(trial_dir, plan)
-        write_json(trial_dir / "trial.json", meta)
-        trials[plan.name] = truth
-    labels = pd.DataFrame(
-        [(name, v["object"], v["label"] if v.get("label_in_trial_json", True) else "") for name, v in trials.items()],
-        columns=["trial", "object", "label"],
-    )
-    labels.to_csv(out / "labels.csv", index=False, lineterminator="\n")
-    ground_truth = {
-        "source": source,
-        "seed": seed,
-        "parameters": {"episodes": episodes, "seed": seed, "duration_s": duration_s, "rate_hz": rate_hz,
-                       "storage": storage, **parameters},
-        "trials": trials,
-    }
-    write_json(out / "ground_truth.json", ground_truth)
-    return ground_truth
+    return write_session(out, source=source, seed=seed, plans=plans(episodes, seed, duration_s), trial=trial,
+                         parameters={"episodes": episodes, "seed": seed, "duration_s": duration_s, "rate_hz": rate_hz,
+                                     "storage": storage, **parameters})

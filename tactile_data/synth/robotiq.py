@@ -76,32 +76,38 @@ from typing import Any
 
 import numpy as np
 
-from tactile_data.schemas import typestore
-from tactile_data.synth.exo import min_jerk
+from tactile_data.synth.bags import BagWriter
 from tactile_data.synth.hands import (
     Chain,
     Closure,
     Contact,
     CsvRows,
     Dynamics,
+    HandPlan,
     Section,
     cell_subsamples,
-    clear_outputs,
     close_finger,
     finger_frames,
-    min_jerk_pos,
+    lift_truth,
+    margin_truth,
     object_section,
     outcome,
     patch_cells,
     settled_contact_mm,
     simulate_lift,
+    write_csv_rows,
+    write_hand_session,
+)
+from tactile_data.synth.motion import (
+    log_uniform,
+    min_jerk,
+    min_jerk_peak_accel,
+    min_jerk_pos,
     time_of_travel,
     travel_at,
     uniform,
-    write_csv_rows,
-    write_json,
-    write_session,
 )
+from tactile_data.synth.sessions import Clock, clear_outputs, write_json
 from tactile_data.units import STANDARD_GRAVITY as G
 
 __all__ = ["CATALOGUE", "JOINT_NAMES", "PADS", "PROTOTYPES", "STORAGES", "RobotiqObject", "synth_robotiq_session"]
@@ -296,35 +302,13 @@ class FingerPlan:
 
 
 @dataclass
-class TrialPlan:
-    """Everything drawn and derived for one trial; times in seconds from the start of the recording."""
+class TrialPlan(HandPlan):
+    """Everything drawn and derived for one Robotiq trial (besides what every hand trial has)."""
 
-    name: str
-    index: int
     obj: RobotiqObject
-    operator: str
-    start_time_ns: int
-    duration_s: float
-    scale: float
     scissor_rad: float
-    standoff_mm: float
-    offset_mm: tuple[float, float]
     force_n: float
-    mu: float
-    load_factor: float
-    closing_onset_s: float
-    closing_speed: float
-    closing_ramp_s: float
-    squeeze_s: float
     fingers: list[FingerPlan]
-    palm_force_n: float
-    palm_centre_mm: tuple[float, float]
-    closing_end_s: float
-    lift_onset_s: float
-    lift_duration_s: float
-    lift_height_m: float
-    empty_closure: float
-    noise_seed: tuple[int, ...]
 
     @property
     def capacity_n(self) -> float:
@@ -332,7 +316,7 @@ class TrialPlan:
 
     @property
     def lift_peak_accel(self) -> float:
-        return 10.0 * math.sqrt(3.0) / 3.0 * self.lift_height_m / self.lift_duration_s**2
+        return min_jerk_peak_accel(self.lift_height_m, self.lift_duration_s)
 
 
 def choose_objects(rng: np.random.Generator, episodes: int) -> np.ndarray:
@@ -391,7 +375,7 @@ def plan_trial(index: int, obj: RobotiqObject, r: np.random.Generator, start_ns:
     scissor = uniform(r, p["scissor_rad"][prototype])
     standoff = uniform(r, p["standoff_mm"][prototype])
     offset = (float(r.normal(0.0, p["grasp_error_mm"])), float(r.normal(0.0, p["grasp_error_mm"])))
-    force = float(np.exp(r.uniform(math.log(p["force_setting_n"][0]), math.log(p["force_setting_n"][1]))))
+    force = log_uniform(r, p["force_setting_n"])
     mu = obj.friction * float(np.exp(r.normal(0.0, p["friction_lognormal_sigma"])))
     closing_onset = uniform(r, p["closing_onset_s"], scale)
     speed = uniform(r, p["closing_speed_radps"]) / scale
@@ -616,25 +600,16 @@ class McapSink:
     """Streams joint states and taxel arrays into a ROS 2 bag with MCAP storage."""
 
     def __init__(self, path: Path) -> None:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
-        self.store = typestore()
-        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
-        self.joints = self.writer.add_connection(TOPICS["joints"], "sensor_msgs/msg/JointState", typestore=self.store)
-        self.taxels = self.writer.add_connection(TOPICS["taxels"], "tactile_msgs/msg/TaxelArray", typestore=self.store)
-        types = self.store.types
-        self.Header, self.Time = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
+        self.bag = BagWriter(path, "mcap")
+        self.joints = self.bag.add(TOPICS["joints"], "sensor_msgs/msg/JointState")
+        self.taxels = self.bag.add(TOPICS["taxels"], "tactile_msgs/msg/TaxelArray")
+        types = self.bag.types
         self.JointState = types["sensor_msgs/msg/JointState"]
         self.Pad, self.Array = types["tactile_msgs/msg/TaxelPad"], types["tactile_msgs/msg/TaxelArray"]
         self.grids = []
         for pad in PADS:
             flat = np.array([r * pad.cols + c for r, c in pad.cells])
             self.grids.append((pad, flat))
-
-    def _header(self, t_ns: int, frame_id: str) -> Any:
-        return self.Header(stamp=self.Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000)),
-                           frame_id=frame_id)
 
     def write(self, block: Block) -> None:
         names = list(JOINT_NAMES)
@@ -645,17 +620,16 @@ class McapSink:
             grid[:, flat] = cells
             grids.append(grid)
         for i, t_ns in enumerate(block.t_ns.tolist()):
-            header = self._header(t_ns, "robotiq_palm")
+            header = self.bag.header(t_ns, "robotiq_palm")
             js = self.JointState(header=header, name=names, position=block.position[i], velocity=block.velocity[i],
                                  effort=empty)
-            self.writer.write(self.joints, t_ns, self.store.serialize_cdr(js, "sensor_msgs/msg/JointState"))
+            self.bag.write(self.joints, t_ns, js)
             pads = [self.Pad(name=pad.name, rows=pad.rows, cols=pad.cols, values=grid[i])
                     for (pad, _), grid in zip(self.grids, grids)]
-            msg = self.Array(header=header, pads=pads)
-            self.writer.write(self.taxels, t_ns, self.store.serialize_cdr(msg, "tactile_msgs/msg/TaxelArray"))
+            self.bag.write(self.taxels, t_ns, self.Array(header=header, pads=pads))
 
     def close(self) -> None:
-        self.writer.close()
+        self.bag.close()
 
 
 OUTPUT_NAMES = ("robotiq.csv", "grasp", "pads.json")
@@ -681,27 +655,17 @@ def write_trial(trial_dir: Path, plan: TrialPlan, dyn: Dynamics, storage: str, r
 
 
 def trial_ground_truth(plan: TrialPlan, dyn: Dynamics) -> dict[str, Any]:
-    start = plan.start_time_ns
-    end = start + int(round(plan.duration_s * 1e9))
-    to_ns = lambda s: start + int(round(s * 1e9))  # noqa: E731
-    close, lift = to_ns(plan.closing_onset_s), to_ns(plan.lift_onset_s)
-    stable = plan.capacity_n >= dyn.peak_demand_n
+    clock = Clock(plan.start_time_ns, plan.duration_s)
     return {
         "object": plan.obj.name,
-        "label": "stable" if stable else "unstable",
+        "label": "stable" if plan.capacity_n >= dyn.peak_demand_n else "unstable",
         "prototype": plan.obj.prototype,
         "prototype_name": PROTOTYPES[plan.obj.prototype],
         "operator": plan.operator,
-        "start_time_ns": start,
-        "end_time_ns": end,
-        "phases": {"approach": [start, close], "grasp": [close, lift], "lift": [lift, end]},
-        "closing_end_ns": to_ns(plan.closing_end_s),
-        "lift_end_ns": to_ns(plan.lift_onset_s + plan.lift_duration_s),
-        "drop_ns": None if dyn.drop_s is None else to_ns(dyn.drop_s),
-        "dropped": dyn.drop_s is not None,
-        "slip_mm": float(dyn.slip_mm[-1]),
-        "slide_length_mm": dyn.slide_length_mm,
-        "object_params": {**asdict(plan.obj), "friction_effective": plan.mu},
+        **clock.recording(plan.closing_onset_s, plan.lift_onset_s),
+        "closing_end_ns": clock.ns(plan.closing_end_s),
+        "lift_end_ns": clock.ns(plan.lift_onset_s + plan.lift_duration_s),
+        **lift_truth(clock, dyn, plan.obj, plan.mu),
         "grip_params": {
             "force_setting_n": plan.force_n,
             "scissor_rad": plan.scissor_rad,
@@ -712,10 +676,7 @@ def trial_ground_truth(plan: TrialPlan, dyn: Dynamics) -> dict[str, Any]:
             "contact_links": [[c.link for c in f.contacts] for f in plan.fingers],
             "contact_support": [[c.support for c in f.contacts] for f in plan.fingers],
             "pad_contact_mm": [[list(c.centre_mm) if c.centre_mm else None for c in f.contacts] for f in plan.fingers],
-            "load_factor": plan.load_factor,
-            "capacity_n": plan.capacity_n,
-            "peak_demand_n": dyn.peak_demand_n,
-            "stable_margin": plan.capacity_n / dyn.peak_demand_n - 1.0,
+            **margin_truth(plan.load_factor, plan.capacity_n, dyn),
             "lift_height_m": plan.lift_height_m,
             "lift_peak_accel_mps2": plan.lift_peak_accel,
         },
@@ -765,6 +726,6 @@ def synth_robotiq_session(
             "notes": f"synthetic Robotiq trial ({prototype} part): {outcome(truth)} during the lift",
         }
 
-    return write_session(out, source="robotiq", storages=STORAGES, episodes=episodes, seed=seed,
-                         duration_s=duration_s, rate_hz=rate_hz, storage=storage, plans=plan_session, trial=trial,
-                         parameters={"topics": TOPICS, "physics": PHYSICS})
+    return write_hand_session(out, source="robotiq", storages=STORAGES, episodes=episodes, seed=seed,
+                              duration_s=duration_s, rate_hz=rate_hz, storage=storage, plans=plan_session,
+                              trial=trial, parameters={"topics": TOPICS, "physics": PHYSICS})

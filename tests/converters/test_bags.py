@@ -1,14 +1,10 @@
 """Bag reading: ROS1, ROS 2 sqlite3 and mcap folders, bare .mcap; definitions; times; topics.
 
-The helpers at the top write small bags with rosbags' writers; the Barrett and Robotiq tests
-import them.
+The bags are written with the helpers of tests/bagtools.py (the synthesisers' bag writer).
 """
 
 from __future__ import annotations
 
-import shutil
-import sqlite3
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -17,17 +13,24 @@ import pytest
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
-from rosbags.typesys import get_types_from_msg
-from rosbags.typesys.store import Typestore
 
+from bagtools import (
+    CUSTOM,
+    JOINT_STATE,
+    KINDS,
+    T0,
+    bag_path,
+    custom_store,
+    joint_state,
+    joints_records,
+    stamp,
+    write_bag,
+)
 from tactile_data.converters.bags import bag_types, find_bag, joint_frame, read_topics, topics_for
 from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
 from tactile_data.formats.bulk_decode import FEW
 from tactile_data.schemas import typestore
 
-T0 = 1_700_000_000_000_000_000
-KINDS = ("ros1", "sqlite3", "mcap", "bare-mcap")
-JOINT_STATE = "sensor_msgs/msg/JointState"
 JOINTS_WANTED = {"/joint_states": JOINT_STATE}
 
 
@@ -35,61 +38,6 @@ def messages(data: Any) -> list[Any]:
     """The messages of a topic one by one, in time order."""
     at = {int(i): (g, k) for g in data.groups for k, i in enumerate(g.index)}
     return [g.message_at(k) for g, k in (at[i] for i in range(len(data.t_ns)))]
-
-Record = tuple[str, str, int, Any]  # (topic, type, bag time ns, message)
-
-
-def stamp(t_ns: int, store: Typestore | None = None) -> Any:
-    types = (store or typestore()).types
-    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
-    return types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
-                                        frame_id="hand")
-
-
-def joint_state(t_ns: int, names: list[str], position: Iterable[float], effort: Iterable[float] | None = None,
-                stamped: bool = True) -> Any:
-    types = typestore().types
-    return types[JOINT_STATE](header=stamp(t_ns if stamped else 0), name=names, position=np.asarray(position, float),
-                              velocity=np.zeros(0), effort=np.zeros(0) if effort is None else np.asarray(effort, float))
-
-
-def write_bag(path: Path, kind: str, records: list[Record], *, store: Typestore | None = None,
-              definitions: bool = True) -> Path:
-    """Writes records as a bag of ``kind`` at ``path`` (a file for ros1 / bare-mcap, else a folder);
-    ``definitions=False`` strips the message definitions (an sqlite3 bag from before Iron)."""
-    store = store or typestore()
-    topics = dict.fromkeys((topic, msgtype) for topic, msgtype, _, _ in records)
-    if kind == "ros1":
-        with Ros1Writer(path) as writer:
-            connections = {key: writer.add_connection(*key, typestore=store) for key in topics}
-            for topic, msgtype, t, msg in records:
-                writer.write(connections[topic, msgtype], t, store.serialize_ros1(msg, msgtype))
-        return path
-    folder = path.with_suffix("") if kind == "bare-mcap" else path
-    plugin = StoragePlugin.SQLITE3 if kind == "sqlite3" else StoragePlugin.MCAP
-    with Ros2Writer(folder, version=9, storage_plugin=plugin) as writer:
-        connections = {key: writer.add_connection(*key, typestore=store) for key in topics}
-        for topic, msgtype, t, msg in records:
-            writer.write(connections[topic, msgtype], t, store.serialize_cdr(msg, msgtype))
-    if not definitions:
-        assert kind == "sqlite3"
-        with sqlite3.connect(next(folder.glob("*.db3"))) as db:
-            db.execute("DELETE FROM message_definitions")
-    if kind == "bare-mcap":
-        next(folder.glob("*.mcap")).rename(path)
-        shutil.rmtree(folder)
-    return path
-
-
-def bag_path(trial_dir: Path, kind: str, stem: str = "recording") -> Path:
-    """Where a bag of ``kind`` goes in a trial folder."""
-    trial_dir.mkdir(parents=True, exist_ok=True)
-    return trial_dir / {"ros1": f"{stem}.bag", "bare-mcap": f"{stem}.mcap"}.get(kind, stem)
-
-
-def joints_records(n: int = 5, topic: str = "/joint_states", **kwargs: Any) -> list[Record]:
-    return [(topic, JOINT_STATE, T0 + i * 10_000_000,
-             joint_state(T0 + i * 10_000_000, ["a", "b"], [i, -i], **kwargs)) for i in range(n)]
 
 
 # --- finding bags ------------------------------------------------------------------------------
@@ -229,16 +177,6 @@ def test_bag_without_definitions_is_read_with_schemas(tmp_path):
     assert bag_types([path], "bag") == {"/taxels": "tactile_msgs/msg/TaxelArray"}
     found, _ = read_topics(Trial(tmp_path), [path], {"/taxels": "tactile_msgs/msg/TaxelArray"})
     assert messages(found["/taxels"])[0].pads[0].values[0] == 1.0
-
-
-CUSTOM = "custom_msgs/msg/Grip"
-
-
-def custom_store() -> Typestore:
-    store = typestore().__class__()
-    store.register(typestore().fielddefs)
-    store.register(get_types_from_msg("std_msgs/Header header\nfloat64 force\n", CUSTOM))
-    return store
 
 
 def test_type_found_nowhere_is_an_error_naming_topic_and_type(tmp_path):

@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from test_bags import CUSTOM, T0, custom_store, joint_state, stamp, write_bag
 
 import tactile_data as td
+from bagtools import CUSTOM, T0, custom_store, joint_state, stamp, write_bag
 from tactile_data.assessment import AssessmentParams, grasp_quality
 from tactile_data.convert import convert
-from tactile_data.converters import barrett, detect_source
-from tactile_data.converters.barrett import angle_class, closed_at
+from tactile_data.converters import detect_source
+from tactile_data.converters.barrett import BARRETT, angle_class
 from tactile_data.converters.trial import ConvertOptions, TrialError
-from tactile_data.phases import SETTLE_S, Signals, segment_phases
+from tactile_data.phases import SETTLE_S, Signals, closed_at, segment_phases
 from tactile_data.schemas import typestore
 
 TACTILE = "bhand_controller/msg/TactileArray"
@@ -156,6 +156,51 @@ def test_detect_tells_barrett_from_exo_and_robotiq(tmp_path):
     assert detect_source(tmp_path) is None  # a session: no bag of its own
 
 
+def test_barrett_detection_does_not_look_at_pads_json(tmp_path):
+    trial = bag_trial(tmp_path, "ros1", grasp(20), "bag")
+    assert BARRETT.detect(trial) == 1
+    (trial / "pads.json").write_text('{"pads": []}')  # a stray one: the bag holds no Robotiq taxels
+    assert BARRETT.detect(trial) == 1 and detect_source(trial) == "barrett"
+
+
+class Fake:
+    """A source that claims every folder with a fixed score, or fails."""
+
+    EXPECTS, SYNTH = "anything", None
+
+    def __init__(self, name: str, score: float | Exception) -> None:
+        self.SOURCE, self.score = name, score
+
+    def detect(self, trial_dir: Path) -> float:
+        if isinstance(self.score, Exception):
+            raise self.score
+        return self.score
+
+    def convert_trial(self, trial, writer, *, size=256, options=None):
+        raise NotImplementedError
+
+    def phase_signals(self, episode):
+        raise NotImplementedError
+
+
+def test_the_highest_detection_score_wins_and_ties_go_to_the_first(tmp_path, monkeypatch):
+    def registry(*sources: Fake) -> None:
+        monkeypatch.setattr("tactile_data.converters.SOURCES", {s.SOURCE: s for s in sources})
+
+    registry(Fake("a", 1), Fake("b", 2), Fake("c", 2))
+    assert detect_source(tmp_path) == "b"
+    assert detect_source(tmp_path, ["a", "c"]) == "c"
+    registry(Fake("a", True), Fake("b", 1.0))
+    assert detect_source(tmp_path) == "a"
+    registry(Fake("a", RuntimeError("crash")), Fake("b", TrialError("t: broken")), Fake("c", 1))
+    assert detect_source(tmp_path) == "c"  # what others found is said only when no source claims the folder
+    registry(Fake("a", 0), Fake("b", TrialError("t: broken")), Fake("c", RuntimeError("crash")))
+    with pytest.raises(TrialError, match="^t: broken$"):
+        detect_source(tmp_path)
+    registry(Fake("a", False))
+    assert detect_source(tmp_path) is None
+
+
 def detect_error(trial: Path) -> str:
     with pytest.raises(TrialError) as error:
         detect_source(trial)
@@ -179,7 +224,7 @@ def test_a_bag_of_neither_hand_says_what_it_holds_and_what_is_expected(tmp_path)
 
 # --- labels, q and meta -----------------------------------------------------------------------------
 
-def test_label_is_computed_from_q_final_and_both_q_are_stored(tmp_path):
+def test_label_is_computed_from_both_q_and_both_are_stored(tmp_path):
     samples = grasp(slips=True)
     trial = bag_trial(tmp_path, "ros1", samples)
     write_json(trial / "trial.json", {"object": "mug", "grasp": {"x": 120, "y": 80, "angle_deg": 47.0}})
@@ -195,6 +240,36 @@ def test_label_is_computed_from_q_final_and_both_q_are_stored(tmp_path):
     assert meta["assessment"] == {"t_star": 2.0, "s_star": 0.5, "k_t": 6.0, "k_s": 6.0, "threshold": 0.6}
     assert meta["grasp"] == {"x": 120, "y": 80, "angle_deg": 47.0, "angle_class": 5}
     assert any(line.startswith("assessment: q_closed") and line.endswith(": unstable") for line in episode.report)
+
+
+def test_stable_needs_q_above_the_threshold_at_the_closing_too(tmp_path):
+    """Guo et al.: stable when q is *still* above the threshold after the lift-and-swing: a grip
+    that was weak when the closing ended is unstable, however firm it is at the end."""
+    samples = grasp()
+    late = np.arange(len(samples.t_ns)) / RATE_HZ > 2.6  # after closed_ns (fingers stopped + SETTLE_S)
+    samples.fingers *= np.where(late, 1.0, 1 / 6)[:, None, None].astype(np.float32)
+    samples.strain *= np.where(late, 1.0, 1 / 6)[:, None]
+    out = tmp_path / "out"
+    convert(bag_trial(tmp_path, "ros1", samples), out)
+    episode = td.read_episode(out / "episodes" / "trial_000.mcap")
+    assert episode.meta["closed_ns"] < T0 + int(2.6e9)
+    assert episode.meta["q_closed"] < 0.6 < episode.meta["q_final"]
+    assert episode.label == "unstable"
+    assert AssessmentParams().stable(episode.meta["q_final"])  # q_final alone would say stable
+
+
+def test_without_a_closing_q_final_alone_decides_and_the_report_says_so(tmp_path):
+    samples = grasp()
+    for array in (samples.fingers, samples.palm, samples.strain):
+        array[:] = array[-1]  # holding from the first sample: no closing to find
+    out = tmp_path / "out"
+    convert(csv_trial(tmp_path, samples, positions=False), out)
+    episode = td.read_episode(out / "episodes" / "trial_000.mcap")
+    assert episode.meta["closed_ns"] is None and episode.meta["q_closed"] is None
+    assert episode.meta["q_final"] == pytest.approx(final_q(samples)) and episode.meta["q_final"] > 0.6
+    assert episode.label == "stable"
+    assert any(line.startswith("assessment: q_closed none (no closing found: q_final alone decides), q_final ")
+               and line.endswith(": stable") for line in episode.report)
 
 
 def test_given_label_wins_and_q_is_still_stored(tmp_path):
@@ -232,9 +307,18 @@ def test_assessment_options_change_the_label_and_are_stored(tmp_path):
     assert only_failure(summary, tmp_path / "bad").startswith("trial_000: unknown assessment parameter 'tstar'")
 
 
-def test_angle_class_rounds_to_ten_degree_classes():
-    angles = (0.0, 4.9, 5.0, 47.0, 355.0, 359.0, -3.0, -7.0, 725.0)
-    assert [angle_class(a) for a in angles] == [0, 0, 1, 5, 0, 0, 0, 35, 1]
+def test_angle_class_rounds_to_ten_degree_classes_modulo_180():
+    angles = (0.0, 4.9, 5.0, 47.0, 355.0, 359.0, -3.0, -7.0, 725.0, 170.0, 174.9, 175.0, 180.0, 190.0, 265.0)
+    assert [angle_class(a) for a in angles] == [0, 0, 1, 5, 0, 0, 0, 17, 1, 17, 17, 0, 0, 1, 9]
+
+
+def test_a_grasp_turned_by_180_degrees_is_the_same_class():
+    """Guo et al.: 18 rotation classes, 0°, 10°, ..., 170°."""
+    angles = np.arange(-360.0, 360.0, 2.5)
+    classes = [angle_class(a) for a in angles]
+    assert set(classes) == set(range(18))
+    assert classes == [angle_class(a + 180.0) for a in angles] == [angle_class(a - 180.0) for a in angles]
+    assert [angle_class(10.0 * k) for k in range(18)] == list(range(18))
 
 
 # --- phases -----------------------------------------------------------------------------------------
@@ -258,7 +342,7 @@ def test_phase_signals_of_the_episode_give_the_converted_phases(tmp_path, positi
     convert(trial, tmp_path / "out")
     for episode in (td.read_episode(tmp_path / "out" / "episodes" / "trial_000.mcap"),
                     td.open_dataset(tmp_path / "out" / "dataset").episode("trial_000")):
-        assert segment_phases(barrett.phase_signals(episode))[0] == episode.phases
+        assert segment_phases(BARRETT.phase_signals(episode))[0] == episode.phases
 
 
 def signals(squeeze_s: float, settle_s: float) -> Signals:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import signal
+import threading
+import time
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -20,6 +23,8 @@ from tactile_data.converters.trial import Trial, TrialError
 from tactile_data.discover import find_trials
 from tactile_data.episode import Episode
 from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord, mcap_path_of
+from tactile_data.frames import preprocess
+from tactile_data.opencv import cv2
 from tactile_data.synth.exo import synth_exo_session
 
 FRAMES = 90  # 3 s at 30 fps
@@ -297,3 +302,100 @@ def test_only_a_video_suffix_makes_a_camera_video(trial):
     assert video.video_names(trial, "tactip_0") == ["tactip_0.avi", "tactip_0.MOV"]
     assert [video.is_video_name(n, "tactip_1") for n in ("tactip_1.mKv", "tactip_1.Mp4", "tactip_1.frames.csv")] == [
         True, True, False]
+
+
+# --- the re-encode path: a JPEG encoder thread per video ----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def mpeg4_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    raw = tmp_path_factory.mktemp("exo-mp4v")
+    synth_exo_session(raw, episodes=1, seed=4, width=64, height=36, duration_s=2.0, codec="mp4v")
+    return raw / "trial_000"
+
+
+@pytest.fixture
+def mpeg4(mpeg4_session: Path, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(mpeg4_session, tmp_path / "trial_000"))
+
+
+def encoder_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name.startswith(video.ENCODER_THREAD)]
+
+
+def test_reencoded_frames_are_those_of_a_plain_loop_in_decode_order(mpeg4):
+    info = video.probe(mpeg4 / "tactip_0.mp4")
+    assert not info.passthrough
+    expected = []
+    cap = cv2.VideoCapture(str(info.path), cv2.CAP_FFMPEG)
+    while (read := cap.read())[0]:
+        ok, jpeg = cv2.imencode(".jpg", read[1], [cv2.IMWRITE_JPEG_QUALITY, video.JPEG_QUALITY])
+        expected.append((jpeg.tobytes(), preprocess(read[1], 16)))
+    cap.release()
+    frames = list(video.iter_frames(info, size=16))
+    assert len(frames) == len(expected) == 60
+    for got, want in zip(frames, expected):
+        assert got is not None and got[0] == want[0] and np.array_equal(got[1], want[1])
+    assert encoder_threads() == []
+
+
+def test_decoding_stays_a_few_frames_ahead_of_the_consumer(mpeg4, monkeypatch):
+    reads = 0
+    real = cv2.VideoCapture
+
+    class Counting:
+        def __init__(self, *args: object) -> None:
+            self.cap = real(*args)
+
+        def read(self) -> tuple[bool, np.ndarray]:
+            nonlocal reads
+            reads += 1
+            return self.cap.read()
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self.cap, name)
+
+    monkeypatch.setattr(cv2, "VideoCapture", Counting)
+    ahead = []
+    for consumed, _ in enumerate(video.iter_frames(video.probe(mpeg4 / "tactip_0.mp4")), 1):
+        ahead.append(reads - consumed)
+        time.sleep(0.01)  # a slow writer: the encoder thread runs as far ahead as it may
+    assert len(ahead) == 60
+    # frames ready and the one in hand: decoding overlaps writing, memory stays flat
+    assert video.ENCODE_AHEAD <= max(ahead) <= video.ENCODE_AHEAD + 1
+    assert encoder_threads() == []
+
+
+def test_a_closed_or_interrupted_video_leaves_no_encoder_thread(mpeg4, monkeypatch):
+    frames = video.iter_frames(video.probe(mpeg4 / "tactip_0.mp4"), size=16)
+    next(frames)
+    assert len(encoder_threads()) == 1
+    frames.close()
+    assert encoder_threads() == []
+
+    real = EpisodeWriter.add_frame
+
+    def add_frame(self: EpisodeWriter, frame: FrameRecord) -> None:
+        if frame.index == 10:
+            raise KeyboardInterrupt
+        real(self, frame)
+
+    monkeypatch.setattr(EpisodeWriter, "add_frame", add_frame)
+    with pytest.raises(KeyboardInterrupt):
+        convert(mpeg4)
+    assert encoder_threads() == []
+
+
+def test_an_error_in_the_encoder_thread_is_raised_with_its_message(mpeg4, monkeypatch):
+    calls = itertools.count()
+    real = video._encode
+
+    def encode(image: np.ndarray, size: int) -> tuple[bytes, np.ndarray] | None:
+        if next(calls) == 20:
+            raise RuntimeError(f"JPEG encoder failed in {threading.current_thread().name}")
+        return real(image, size)
+
+    monkeypatch.setattr(video, "_encode", encode)
+    with pytest.raises(RuntimeError, match=f"^JPEG encoder failed in {video.ENCODER_THREAD}"):
+        convert(mpeg4)
+    assert encoder_threads() == []

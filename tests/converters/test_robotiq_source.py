@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from test_bags import T0, joint_state, stamp, write_bag
 
 import tactile_data as td
+from bagtools import T0, joint_state, stamp, write_bag
 from tactile_data.convert import convert
-from tactile_data.converters import detect_source, robotiq
-from tactile_data.converters.robotiq import Pad, read_pads
+from tactile_data.converters import detect_source
+from tactile_data.converters.robotiq import ROBOTIQ, Pad, read_pads
 from tactile_data.converters.trial import Trial, TrialError
 from tactile_data.phases import segment_phases
 from tactile_data.schemas import typestore
@@ -123,7 +123,7 @@ def test_bags_and_csv_give_the_same_episode_with_nan_off_the_cells(tmp_path):
 def test_phase_signals_of_the_episode_give_the_converted_phases(tmp_path):
     convert(bag_trial(tmp_path), tmp_path / "out")
     episode = td.read_episode(tmp_path / "out" / "episodes" / "trial_000.mcap")
-    assert episode.phases and segment_phases(robotiq.phase_signals(episode))[0] == episode.phases
+    assert episode.phases and segment_phases(ROBOTIQ.phase_signals(episode))[0] == episode.phases
 
 
 def test_label_is_none_without_one_given(tmp_path):
@@ -140,7 +140,7 @@ def test_detect(tmp_path):
     assert detect_source(tmp_path / "pads_only") is None
     (tmp_path / "pads_only" / "broken.bag").write_bytes(b"#ROSBAG V2.0\n")
     with pytest.raises(TrialError, match=r"^pads_only/broken.bag: cannot read the bag \(not a readable ROS1 bag: "):
-        robotiq.detect(tmp_path / "pads_only")
+        ROBOTIQ.detect(tmp_path / "pads_only")
 
 
 def test_detect_says_what_a_bag_lacks(tmp_path):
@@ -155,9 +155,27 @@ def test_detect_says_what_a_bag_lacks(tmp_path):
     text = typestore().types["std_msgs/msg/String"](data="hello")
     write_bag(trial / "grasp.bag", "ros1", [("/taxels", "std_msgs/msg/String", T0, text)])
     with pytest.raises(TrialError) as error:
-        robotiq.detect(trial)
+        ROBOTIQ.detect(trial)
     assert str(error.value) == ("trial_004/grasp.bag: topic /taxels is std_msgs/msg/String, robotiq expects "
                                 "tactile_msgs/msg/TaxelArray")
+
+
+def test_detection_scores_pads_json_and_only_robotiq_reads_it(tmp_path):
+    from tactile_data.converters.barrett import BARRETT
+
+    trial = bag_trial(tmp_path)
+    assert ROBOTIQ.detect(trial) == 2  # pads.json and a TaxelArray bag: two marks
+    csv = csv_trial(tmp_path, name="csv")
+    assert ROBOTIQ.detect(csv) == 2 and BARRETT.detect(csv) == 0
+    (csv / "pads.json").unlink()
+    with pytest.raises(TrialError, match=r"^csv/robotiq.csv: a robotiq table, which needs pads.json beside it$"):
+        detect_source(csv)
+    several = bag_trial(tmp_path, name="several")
+    (several / "other.bag").write_bytes((several / "grasp.bag").read_bytes())
+    assert (ROBOTIQ.detect(several), BARRETT.detect(several)) == (2, 1)  # claimed, so that converting names them
+    assert detect_source(several) == "robotiq"
+    (several / "pads.json").unlink()
+    assert detect_source(several) == "barrett"
 
 
 # --- pads.json ------------------------------------------------------------------------------------

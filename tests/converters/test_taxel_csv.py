@@ -274,7 +274,8 @@ def test_round_trip_through_the_writers(tmp_path: Path) -> None:
     out = tmp_path / "out"
     rows = [write_episode(e, out) for e in episodes]
     write_episodes_table(out / "dataset", rows)
-    assert rows[1]["taxels_count"] == 1 and rows[1]["label"] == "unstable" and rows[1]["object"] == "obj1"
+    assert [(s["stream"], s["count"]) for s in rows[1]["streams"]] == [("taxels", 1)]
+    assert rows[1]["label"] == "unstable" and rows[1]["object"] == "obj1"
     mcap, dataset = read_episode(out / "episodes" / "grasps-00001.mcap"), open_dataset(out / "dataset")
     for back in (mcap, dataset.episode("grasps-00001")):
         assert (back.episode_id, back.source, back.object, back.label) == ("grasps-00001", SOURCE, "obj1", "unstable")

@@ -14,12 +14,17 @@ from tactile_data.converters.trial import (
     MAX_META_BYTES,
     Trial,
     TrialError,
+    Unclaimed,
+    apply_phases,
     read_csv,
     read_labels_csv,
     read_manual_phases,
     read_times,
+    set_phases,
     time_outliers,
 )
+from tactile_data.episode import Episode
+from tactile_data.phases import Signals
 
 
 def open_trial(folder: Path, meta: object) -> Trial:
@@ -193,3 +198,38 @@ def test_time_outliers_are_reported_by_line():
     assert notes == ["displacement.csv: 1 time stamps more than 60 s from both neighbours (the first on line 5); "
                      "dropped (repair)"]
     assert time_outliers(t[:3], "x.csv")[1] == []
+
+
+S = 1_000_000_000
+
+
+def test_manual_phases_win_and_segmentation_fills_the_rest_in_one_place(tmp_path):
+    """apply_phases is what both convert (set_phases) and annotate call."""
+    t = np.arange(0, 10 * S, S // 100)
+    contact = (t, np.clip((t / S - 4.0) / 0.5, 0, 1))  # contact from 4 s
+    episode = Episode(episode_id="trial_000", source="x", report=["x.csv: 10 samples", "phases: old note"])
+    apply_phases(episode, {"approach": (0, 2 * S)}, Signals(0, int(t[-1]), contact=contact), None)
+    assert episode.phases_method == "manual" and episode.phases["approach"] == (0, 2 * S)
+    assert episode.phases["grasp"][0] == 2 * S and episode.phases["lift"][1] == t[-1]
+    assert episode.report[0] == "x.csv: 10 samples" and "phases: old note" not in episode.report
+    apply_phases(episode, None, Signals(S, int(t[-1]), contact=contact), 0)  # the recording started at 0
+    assert episode.phases_method == "auto" and episode.phases["approach"][0] == 0
+    assert abs(episode.phases["grasp"][0] - 4 * S) < S // 10
+    with pytest.raises(ValueError, match="approach"):
+        apply_phases(episode, {"approach": (0, 20 * S)}, Signals(0, int(t[-1]), contact=contact), None)
+
+    trial = tmp_path / "trial_000"
+    trial.mkdir()
+    (trial / "phases.json").write_text(json.dumps({"lift": [9 * S, 10 * S]}))
+    set_phases(episode, Trial.open(trial), Signals(0, 10 * S, contact=contact))
+    assert episode.phases_method == "manual" and episode.phases["lift"] == (9 * S, 10 * S)
+    (trial / "phases.json").write_text(json.dumps({"lift": [9 * S, 11 * S]}))
+    with pytest.raises(TrialError, match=r"^trial_000/phases.json: "):
+        set_phases(episode, Trial.open(trial), Signals(0, 10 * S, contact=contact))
+
+
+def test_unclaimed_findings_on_one_file_merge_into_one_line():
+    a = Unclaimed("t/x.bag", "A (one)", "/j (J)")
+    b = Unclaimed("t/x.bag", "B (two)", "/j (J)")
+    assert str(Unclaimed.merge([a, b])) == "t/x.bag: no topic of type A (one) or B (two); has /j (J)"
+    assert Unclaimed.merge([a, Unclaimed("t/y.bag", "B (two)", "nothing")]) is a

@@ -15,6 +15,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from tactile_data.converters import witmotion, witmotion_binary, witmotion_packets, witmotion_samples, witmotion_text
 from tactile_data.converters.witmotion import (
     COLUMNS,
     ImuError,
@@ -24,6 +25,8 @@ from tactile_data.converters.witmotion import (
     parse_imu_text,
     read_times_csv,
 )
+from tactile_data.converters.witmotion_packets import checksum_ok
+from tactile_data.synth import exo
 
 G = 9.80665
 T0 = 1_657_022_302_115_000_000  # 2022-07-05 11:58:22.115 UTC, on a whole millisecond
@@ -139,6 +142,31 @@ def assert_values_close(out: pd.DataFrame, expected: pd.DataFrame) -> None:
 
 def drop_bytes(data: bytes, start: int, length: int = 11) -> bytes:
     return data[:start] + data[start + length:]
+
+
+# --------------------------------------------------------------------------------------------
+# The modules: protocol and encoder, shared results, binary and text parsers, the public face
+
+
+def test_one_public_face_over_modules_that_do_one_job_each() -> None:
+    assert sorted(witmotion.__all__) == ["COLUMNS", "ImuError", "ImuReport", "encode_imu_bin", "forward_rows",
+                                         "parse_imu_bin", "parse_imu_text", "read_times_csv"]
+    assert witmotion.encode_imu_bin is witmotion_packets.encode_imu_bin is exo.encode_imu_bin  # the synthesiser's
+    assert witmotion.parse_imu_bin is witmotion_binary.parse_imu_bin
+    assert witmotion.parse_imu_text is witmotion_text.parse_imu_text
+    assert witmotion.ImuError is witmotion_samples.ImuError and witmotion.COLUMNS is witmotion_packets.COLUMNS
+    assert witmotion_packets.COLUMNS == ("t_ns", *witmotion_packets.VALUE_COLUMNS)
+    assert {p for p, _, _ in witmotion_packets.VALUE_PACKETS} < set(witmotion_packets.DECODED_TYPES)
+    assert set(witmotion_packets.DECODED_TYPES) <= set(witmotion_packets.KNOWN_TYPES)
+
+
+def test_checksum_ok_is_the_protocol_checksum() -> None:
+    good = packet(0x51, bytes(range(8)))
+    data = b"\x00" + good + good[:7]
+    assert checksum_ok(data, 1)
+    assert not checksum_ok(data, 0)  # not at a packet start
+    assert not checksum_ok(data, 12)  # cut short
+    assert not checksum_ok(b"\x00" + good[:5] + bytes([good[5] ^ 1]) + good[6:], 1)
 
 
 # --------------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ import tempfile
 from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from hypothesis import given, settings
@@ -73,25 +74,33 @@ def test_parquet_keeps_any_int64_bound_exactly(bounds, unannotated_row):
 
 def test_every_ns_column_is_stored_and_read_as_int64(tmp_path, episode):
     write_episodes_table(tmp_path / "dataset", [write_episode(episode, tmp_path, ["parquet"])])
-    columns = [f.name for f in table_schema("episodes") if f.name.endswith("_ns")]
-    stored = pq.read_schema(tmp_path / "dataset" / "episodes.parquet")
-    assert columns and all(str(stored.field(c).type) == "int64" for c in columns)
-    episodes = td.open_dataset(tmp_path).episodes
-    assert all(str(episodes[c].dtype) == "Int64" for c in columns)
+    dataset = td.open_dataset(tmp_path)
+    for table, read in (("episodes", dataset.episodes), ("streams", dataset.streams)):
+        columns = [f.name for f in table_schema(table) if f.name.endswith("_ns")]
+        stored = pq.read_schema(tmp_path / "dataset" / f"{table}.parquet")
+        assert columns and all(str(stored.field(c).type) == "int64" for c in columns)
+        assert all(str(read[c].dtype) == "Int64" for c in columns)
+    for table in ("frames", "imu", "displacement", "joints", "taxels"):
+        assert [f.type for f in table_schema(table) if f.name.endswith("_ns")] == [pa.int64()]
 
 
-def test_the_episodes_table_is_rewritten_only_when_its_content_changes(tmp_path, episode, unannotated_row):
+def test_the_dataset_files_are_rewritten_only_when_their_content_changes(tmp_path, episode, unannotated_row):
     dataset = tmp_path / "dataset"
     row = write_episode(episode, tmp_path, ["parquet"])
     path = write_episodes_table(dataset, [row, unannotated_row])
-    before = path.stat()
+    files = [path, dataset / "streams.parquet", dataset / "README.md"]
+    before = {f.name: f.stat() for f in files}
     assert write_episodes_table(dataset, [unannotated_row, dict(row)]) == path  # same rows, any order
-    after = path.stat()
-    assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
+    for f in files:
+        after = f.stat()
+        assert (after.st_ino, after.st_mtime_ns) == (before[f.name].st_ino, before[f.name].st_mtime_ns), f.name
     write_episodes_table(dataset, [{**row, "label": "stable"}, unannotated_row])
-    assert path.stat().st_ino != before.st_ino
+    assert path.stat().st_ino != before[path.name].st_ino
+    assert (dataset / "streams.parquet").stat().st_ino == before["streams.parquet"].st_ino  # streams unchanged
+    assert (dataset / "README.md").stat().st_ino != before["README.md"].st_ino  # the card counts labels
     assert td.open_dataset(dataset).episode(episode.episode_id).label == "stable"
-    assert sorted(p.name for p in dataset.iterdir() if p.is_file()) == ["episodes.parquet"]  # no temporaries
+    assert sorted(p.name for p in dataset.iterdir() if p.is_file()) == [  # no temporaries
+        "README.md", "episodes.parquet", "streams.parquet"]
 
 
 def test_an_unreadable_episodes_table_is_replaced(tmp_path, episode):

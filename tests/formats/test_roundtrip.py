@@ -57,8 +57,9 @@ def test_mcap_to_parquet_to_episode_loses_nothing(tmp_path, episode):
         assert list(frames["frame"]) == list(episode.stream(stream)["frame"])
         for ours, theirs in zip(episode.stream(stream)["image"], frames["image"]):
             np.testing.assert_array_equal(np.asarray(theirs), preprocess(np.asarray(ours)))
-    assert dataset.episodes.loc[0, "imu_count"] == 50
-    assert dataset.episodes.loc[0, "tactip_0_rate_hz"] == pytest.approx(11 / (12 / 30), rel=1e-6)  # 12 frames, one lost
+    streams = dataset.streams.set_index("stream")
+    assert streams.loc["imu", "count"] == 50
+    assert streams.loc["tactip_0", "rate_hz"] == pytest.approx(11 / (12 / 30), rel=1e-6)  # 12 frames, one lost
 
 
 def test_parquet_tables_read_as_one_table_with_pandas(tmp_path, episode):

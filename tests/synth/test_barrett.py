@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -11,16 +10,19 @@ import pandas as pd
 import pytest
 from rosbags.highlevel import AnyReader
 
+from synthtools import assert_deterministic, row_at
+from tactile_data import assessment
 from tactile_data.schemas import typestore
+from tactile_data.synth import barrett
 from tactile_data.synth.barrett import (
     BARRETT_CHAIN,
     BARRETT_STAGES,
     FINGER_POINTS,
     JOINT_NAMES,
+    Block,
     Section,
     cell_subsamples,
     close_finger,
-    grasp_quality,
     patch_cells,
     synth_barrett_session,
 )
@@ -29,11 +31,6 @@ EPISODES, SEED = 40, 0
 DURATION, RATE = 3.0, 50.0
 N_SAMPLES = round(DURATION * RATE)
 FINGERS = ("finger1", "finger2", "finger3")
-
-
-def _digest(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module")
@@ -49,10 +46,6 @@ def _table(out: Path, name: str) -> pd.DataFrame:
     return pd.read_csv(out / name / "barrett.csv")
 
 
-def _at(df: pd.DataFrame, t_ns: int) -> pd.Series:
-    return df.iloc[min(int(np.searchsorted(df["t_ns"].to_numpy(), t_ns)), len(df) - 1)]
-
-
 def _finger_max(row: pd.Series, finger: str) -> float:
     return float(max(row[f"{finger}_{k}"] for k in range(24)))
 
@@ -64,14 +57,8 @@ def _hold(truth: dict) -> int:
 
 def test_deterministic(tmp_path: Path) -> None:
     for storage in ("csv", "ros1"):
-        kwargs = dict(episodes=2, duration_s=2.5, rate_hz=40.0, storage=storage)
-        synth_barrett_session(tmp_path / storage / "a", seed=1, **kwargs)
-        synth_barrett_session(tmp_path / storage / "b", seed=1, **kwargs)
-        synth_barrett_session(tmp_path / storage / "c", seed=2, **kwargs)
-        a, b, c = (_digest(tmp_path / storage / x) for x in "abc")
-        assert a == b
-        assert a.keys() == c.keys()
-        assert all(a[k] != c[k] for k in a if k.endswith((".bag", ".csv")))
+        assert_deterministic(synth_barrett_session, tmp_path / storage, (".bag", ".csv"), episodes=2, duration_s=2.5,
+                             rate_hz=40.0, storage=storage)
 
 
 @pytest.mark.parametrize("storage", ["ros1", "ros2", "mcap"])
@@ -164,16 +151,32 @@ def test_q_assessment_separates_the_labels(session: tuple[Path, dict, int]) -> N
     assert np.mean(everyone) >= 0.85
     for name, truth in list(gt["trials"].items())[:6]:  # q of the ground truth is the one of the data
         last = _table(out, name).iloc[-1]
-        q = grasp_quality(np.array([_finger_max(last, f) for f in FINGERS]),
-                          np.array([last[f"strain_{k}"] for k in range(3)]))
+        q = assessment.grasp_quality(np.array([_finger_max(last, f) for f in FINGERS]),
+                                     np.array([last[f"strain_{k}"] for k in range(3)]))
         assert q == pytest.approx(truth["q_final"], abs=2e-3)
         assert truth["q_closed"] > 0.6, "a closed grasp presses on every fingertip"
 
 
-def test_grasp_quality_defaults() -> None:
-    # every finger exactly at the thresholds: q = n (1/k_t + 1/k_s) = 1
-    assert grasp_quality(np.full(3, 2.0), np.full(3, 0.5)) == pytest.approx(1.0)
-    assert grasp_quality(np.zeros(3), np.zeros(3)) == 0.0
+def test_q_is_the_assessment_of_tactile_data_with_its_defaults(session: tuple[Path, dict, int]) -> None:
+    _, gt, _ = session
+    assert barrett.grasp_quality is assessment.grasp_quality, "one implementation of q: tactile_data.assessment"
+    assert gt["parameters"]["assessment"] == assessment.AssessmentParams().used(3)
+    for truth in gt["trials"].values():
+        assert truth["q_label"] == barrett.q_label(truth["q_closed"], truth["q_final"])
+        assert truth["q_agrees"] == (truth["q_label"] == truth["label"])
+
+
+def test_q_clips_negative_readings_as_the_assessment_does() -> None:
+    # An offset strain gauge can read below 0: no load, not ln(1 + s) of a negative s.
+    def block(strain: list[float]) -> Block:
+        taxels = np.zeros((1, 4, 24), np.float32)
+        taxels[0, :3, 5] = [3.0, 2.5, 4.0]
+        return Block(np.zeros(1, np.int64), np.zeros(1, np.int64), taxels, np.array([strain]), np.zeros((1, 8)),
+                     np.zeros((1, 8)), np.zeros((1, 8)))
+
+    q = barrett.assess(block([-0.2, 0.4, 0.6]), 0)
+    assert q == barrett.assess(block([0.0, 0.4, 0.6]), 0)
+    assert q == assessment.grasp_quality([3.0, 2.5, 4.0], [-0.2, 0.4, 0.6])
 
 
 def test_contact_patch_grows_with_force() -> None:
@@ -195,7 +198,7 @@ def test_patches_in_the_data_grow_with_grip(session: tuple[Path, dict, int]) -> 
     out, gt, _ = session
     force, active = [], []
     for name, truth in gt["trials"].items():
-        row = _at(_table(out, name), _hold(truth))
+        row = row_at(_table(out, name), _hold(truth))
         force.append(truth["grip_params"]["finger_force_n"][2])
         active.append(sum(row[f"finger3_{k}"] > 0.3 for k in range(24)))
     assert pd.Series(force).rank().corr(pd.Series(active).rank()) > 0.5  # Spearman
@@ -210,7 +213,7 @@ def test_smaller_objects_close_the_fingers_further(session: tuple[Path, dict, in
     out, gt, _ = session
     rows = []
     for name, truth in gt["trials"].items():
-        row = _at(_table(out, name), _hold(truth))
+        row = row_at(_table(out, name), _hold(truth))
         obj = truth["object_params"]
         flexion = np.mean([row[f"pos_bh_j{i}2_joint"] for i in (1, 2, 3)])
         rows.append((obj["shape"], obj["width_mm"], flexion))
@@ -226,7 +229,7 @@ def test_failing_grasps_lose_contact_during_the_lift(session: tuple[Path, dict, 
     seen = {"stable": 0, "dropped": 0}
     for name, truth in gt["trials"].items():
         df = _table(out, name)
-        hold, end = _at(df, _hold(truth)), df.iloc[-1]
+        hold, end = row_at(df, _hold(truth)), df.iloc[-1]
         tax_hold = np.array([_finger_max(hold, f) for f in FINGERS])
         tax_end = np.array([_finger_max(end, f) for f in FINGERS])
         strain_hold = np.array([hold[f"strain_{k}"] for k in range(3)])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -11,6 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from synthtools import assert_deterministic
+from tactile_data.converters import witmotion
 from tactile_data.converters.trial import Trial
 from tactile_data.synth.exo import synth_exo_session
 
@@ -18,11 +19,6 @@ W, H, FPS = 320, 180, 30.0
 DURATION = 3.5
 N_FRAMES = round(DURATION * FPS)
 SEED = 4  # a session of 4 trials with both labels
-
-
-def _digest(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def _frames(path: Path, *, crop: bool = False) -> np.ndarray:
@@ -53,21 +49,9 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, int]:
     return out, gt, sum(counted)
 
 
-@pytest.fixture(scope="module")
-def witmotion():
-    return pytest.importorskip("tactile_data.converters.witmotion",
-                               reason="the WitMotion parser (converters/witmotion.py) is not there yet")
-
-
 def test_deterministic(tmp_path: Path) -> None:
-    kwargs = dict(episodes=2, width=W, height=H, duration_s=2.5)
-    synth_exo_session(tmp_path / "a", seed=1, **kwargs)
-    synth_exo_session(tmp_path / "b", seed=1, **kwargs)
-    synth_exo_session(tmp_path / "c", seed=2, **kwargs)
-    a, b, c = (_digest(tmp_path / x) for x in "abc")
-    assert a == b
-    assert a.keys() == c.keys()
-    assert all(a[k] != c[k] for k in a if k.endswith((".avi", ".bin", "displacement.csv")))
+    assert_deterministic(synth_exo_session, tmp_path, (".avi", ".bin", "displacement.csv"), episodes=2, width=W,
+                         height=H, duration_s=2.5)
 
 
 def test_layout(session: tuple[Path, dict, int]) -> None:
@@ -167,7 +151,7 @@ def test_unstable_grasps_drift_during_lift(session: tuple[Path, dict, int]) -> N
     assert min(drift["unstable"]) > max(drift["stable"])
 
 
-def test_imu_shows_lift(session: tuple[Path, dict, int], witmotion) -> None:
+def test_imu_shows_lift(session: tuple[Path, dict, int]) -> None:
     out, gt, _ = session
     for name, truth in gt["trials"].items():
         trial = out / name
@@ -187,7 +171,7 @@ def test_imu_shows_lift(session: tuple[Path, dict, int], witmotion) -> None:
         assert samples["temperature_c"].dropna().between(29.0, 37.0).all()
 
 
-def test_imu_corruption_counted(tmp_path: Path, witmotion) -> None:
+def test_imu_corruption_counted(tmp_path: Path) -> None:
     gt = synth_exo_session(tmp_path, episodes=1, width=32, height=18, duration_s=3.0, imu_corruption=0.05)
     truth = gt["trials"]["trial_000"]
     _, report = witmotion.parse_imu_bin((tmp_path / "trial_000" / "imu.bin").read_bytes(), rate_hz=100.0,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import pandas as pd
 import pytest
 from rosbags.highlevel import AnyReader
 
+from synthtools import assert_deterministic, row_at
 from tactile_data.schemas import typestore
 from tactile_data.synth.robotiq import JOINT_NAMES, PADS, PROTOTYPES, synth_robotiq_session
 
@@ -18,11 +18,6 @@ EPISODES, SEED = 160, 1
 DURATION, RATE = 2.5, 20.0
 N_SAMPLES = round(DURATION * RATE)
 INFORMATIVE_JOINTS = ("finger_1_joint_1", "finger_2_joint_1", "finger_middle_joint_1", "palm_finger_1_joint")
-
-
-def _digest(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +33,6 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, int]:
 def tables(session: tuple[Path, dict, int]) -> dict[str, pd.DataFrame]:
     out, gt, _ = session
     return {name: pd.read_csv(out / name / "robotiq.csv") for name in gt["trials"]}
-
-
-def _at(df: pd.DataFrame, t_ns: int) -> pd.Series:
-    return df.iloc[min(int(np.searchsorted(df["t_ns"].to_numpy(), t_ns)), len(df) - 1)]
 
 
 def _closed(truth: dict) -> int:
@@ -82,14 +73,8 @@ def _klr(x_train: np.ndarray, y: np.ndarray, x_test: np.ndarray, *, c: float, si
 
 def test_deterministic(tmp_path: Path) -> None:
     for storage in ("csv", "mcap"):
-        kwargs = dict(episodes=3, duration_s=2.5, rate_hz=20.0, storage=storage)
-        synth_robotiq_session(tmp_path / storage / "a", seed=1, **kwargs)
-        synth_robotiq_session(tmp_path / storage / "b", seed=1, **kwargs)
-        synth_robotiq_session(tmp_path / storage / "c", seed=2, **kwargs)
-        a, b, c = (_digest(tmp_path / storage / x) for x in "abc")
-        assert a == b
-        assert a.keys() == c.keys()
-        assert all(a[k] != c[k] for k in a if k.endswith((".mcap", "robotiq.csv")))
+        assert_deterministic(synth_robotiq_session, tmp_path / storage, (".mcap", "robotiq.csv"), episodes=3,
+                             duration_s=2.5, rate_hz=20.0, storage=storage)
 
 
 def test_pads_json(session: tuple[Path, dict, int]) -> None:
@@ -190,7 +175,7 @@ def test_stability_is_learnable_per_prototype(session: tuple[Path, dict, int],
                                               tables: dict[str, pd.DataFrame]) -> None:
     """Per-prototype KLR on the 17 moment features predicts objects it has not seen."""
     _, gt, _ = session
-    rows = [(t["prototype"], t["object"], int(t["label"] == "stable"), moment_features(_at(tables[n], _closed(t))))
+    rows = [(t["prototype"], t["object"], int(t["label"] == "stable"), moment_features(row_at(tables[n], _closed(t))))
             for n, t in gt["trials"].items()]
     accuracy, majority = [], []
     for prototype in range(len(PROTOTYPES)):
@@ -215,7 +200,7 @@ def test_smaller_objects_close_the_fingers_further(session: tuple[Path, dict, in
     _, gt, _ = session
     rows = []
     for name, truth in gt["trials"].items():
-        row = _at(tables[name], _closed(truth))
+        row = row_at(tables[name], _closed(truth))
         flexion = np.mean([row[f"pos_{j}"] for j in INFORMATIVE_JOINTS[:3]])
         rows.append((truth["prototype"], truth["object_params"]["width_mm"], truth["grip_params"]["standoff_mm"],
                      flexion))
@@ -232,7 +217,7 @@ def test_patches_grow_with_the_force_setting(session: tuple[Path, dict, int],
     _, gt, _ = session
     force, pressure = [], []
     for name, truth in gt["trials"].items():
-        row = _at(tables[name], _closed(truth))
+        row = row_at(tables[name], _closed(truth))
         force.append(truth["grip_params"]["force_setting_n"])
         pressure.append(sum(_m00(row, pad) for pad in PADS))
     assert pd.Series(force).rank().corr(pd.Series(pressure).rank()) > 0.6  # Spearman
@@ -244,7 +229,7 @@ def test_failing_grasps_lose_contact_during_the_lift(session: tuple[Path, dict, 
     seen = {"stable": 0, "dropped": 0}
     for name, truth in gt["trials"].items():
         df = tables[name]
-        closed, end = _at(df, _closed(truth)), df.iloc[-1]
+        closed, end = row_at(df, _closed(truth)), df.iloc[-1]
         cells = [f"{p.name}_{r}_{c}" for p in PADS for r, c in p.cells]
         total = df[cells].sum(axis=1)  # m00 of all pads; averaged over 5 samples against the noise
         i = int(np.searchsorted(df["t_ns"].to_numpy(), _closed(truth)))

@@ -1,4 +1,5 @@
-# What an episode is: logged once, at the episode's first sample time.
+# What an episode is: the first message of its file, at the episode's start (its first sample, or its
+# first phase's start when that is earlier).
 std_msgs/Header header
 string episode_id
 string source
