@@ -298,5 +298,13 @@ def joint_frame(data: TopicMessages) -> pd.DataFrame:
     if np.any(np.diff(position) < 0):  # several groups, or sorted by time: rows of a message stay in order
         order = np.argsort(position, kind="stable")
         position, joint, columns = position[order], joint[order], [v[order] for v in columns]
-    return pd.DataFrame({"t_ns": data.t_ns[position], "joint": joint,
-                         **dict(zip(("position", "velocity", "effort"), columns))})
+    df = pd.DataFrame({"t_ns": data.t_ns[position], "joint": joint,
+                       **dict(zip(("position", "velocity", "effort"), columns))})
+    df.attrs["frame_id"] = frame_id_of(data)
+    return df
+
+
+def frame_id_of(data: TopicMessages) -> str | None:
+    """The ``header.frame_id`` of a topic's messages (the first's), ``None`` without one."""
+    header = getattr(data.groups[0].message, "header", None) if data.groups else None
+    return (getattr(header, "frame_id", None) or None) if header is not None else None

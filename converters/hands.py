@@ -25,6 +25,7 @@ from tactile_data.converters.bags import (
     bag_name,
     bag_types,
     find_bag,
+    frame_id_of,
     joint_frame,
     read_topics,
     topics_for,
@@ -72,6 +73,7 @@ class HandRecording(NamedTuple):
     pads: list[PadSeries]
     joints: pd.DataFrame
     notes: list[str]
+    frame_id: str | None = None  # the taxel messages' header.frame_id in a bag (kept in the episode)
 
 
 class PadColumns(NamedTuple):
@@ -210,7 +212,7 @@ class HandSource(ABC, Generic[Setup]):
         """
         setup = self.setup(trial, options)
         recording = self.read(trial, options, setup)
-        writer.add_stream("taxels", taxel_frame(recording.t_ns, recording.pads))
+        writer.add_stream("taxels", taxel_frame(recording.t_ns, recording.pads), frame_id=recording.frame_id)
         report = list(recording.notes)
         if len(recording.joints):
             writer.add_stream("joints", recording.joints)
@@ -249,7 +251,8 @@ class HandSource(ABC, Generic[Setup]):
         found, notes = read_topics(trial, paths, {topics["taxels"]: self.TAXEL_TYPE, topics["joints"]: JOINT_STATE})
         taxels = found[topics["taxels"]]
         pads, pad_notes = self.bag_pads(bag_name(trial, paths), taxels, setup)
-        return HandRecording(taxels.t_ns, pads, joint_frame(found[topics["joints"]]), [*notes, *pad_notes])
+        return HandRecording(taxels.t_ns, pads, joint_frame(found[topics["joints"]]), [*notes, *pad_notes],
+                             frame_id_of(taxels))
 
     def read_table(self, trial: Trial, setup: Setup) -> HandRecording:
         """Reads the hand's CSV table: ``t_ns`` (or ``t_s``), the cells and efforts of

@@ -530,3 +530,20 @@ def test_csv_rows_out_of_order_are_sorted(tmp_path):
     df.to_csv(trial / "barrett.csv", index=False)
     summary = convert(trial, tmp_path / "out")
     assert "barrett.csv: time stamps were not in order; sorted (repair)" in summary.results[0].report
+
+
+def test_the_bags_frame_ids_are_kept_and_an_empty_one_becomes_the_streams_name(tmp_path):
+    from tactile_data.formats.mcap_episode import open_mcap
+    from tactile_data.schemas import typestore
+    from tactile_data.synth.barrett import synth_barrett_session
+
+    raw = tmp_path / "raw"
+    synth_barrett_session(raw, episodes=1, seed=3, duration_s=2.0, storage="ros1")
+    summary = convert(raw, tmp_path / "out")
+    assert not summary.failed
+    frame_ids = {}
+    with open_mcap(tmp_path / "out" / "episodes" / "trial_000.mcap") as reader:
+        for schema, channel, message in reader.iter_messages(topics=["/joint_states", "/taxels"]):
+            frame_ids[channel.topic] = typestore().deserialize_cdr(message.data, schema.name).header.frame_id
+    # the driver stamps its tactile arrays in the palm's frame and leaves the joint states' empty
+    assert frame_ids == {"/joint_states": "joints", "/taxels": "bhand_palm_link"}
