@@ -18,7 +18,7 @@ sensor").
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -122,33 +122,8 @@ class TableSource(Protocol):
         ...
 
 
-def _exo_frames(episodes: int, options: Mapping[str, Any]) -> int:
-    """What the exoskeleton's synthesiser counts: the frames of its two cameras (30 fps, 7 s)."""
-    return episodes * 2 * round(float(options.get("duration_s", 7.0)) * float(options.get("fps", 30.0)))
-
-
-class _Exo:
-    """``converters/exo.py`` as a :class:`TrialSource`, giving it the ``EXPECTS`` and ``SYNTH``
-    that the module does not state yet; each call looks its function up on the module (patching
-    ``exo.detect`` patches the source). Goes once exo.py states them itself."""
-
-    SOURCE = exo.SOURCE
-    EXPECTS = "tactip_0.<mp4|avi|mkv|mov>"
-    SYNTH = SynthSpec(options=frozenset({"duration_s", "width", "height"}), unit="frame", total=_exo_frames)
-
-    def detect(self, trial_dir: Path) -> float:
-        return exo.detect(trial_dir)
-
-    def convert_trial(self, trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SIZE,
-                      options: ConvertOptions | None = None) -> Episode:
-        return exo.convert_trial(trial, writer, size=size, options=options)
-
-    def phase_signals(self, episode: Episode) -> Signals:
-        return exo.phase_signals(episode)
-
-
 # In the order that ties in detection go.
-SOURCES: dict[str, TrialSource] = {source.SOURCE: source for source in (_Exo(), barrett.BARRETT, robotiq.ROBOTIQ)}
+SOURCES: dict[str, TrialSource] = {source.SOURCE: source for source in (exo, barrett.BARRETT, robotiq.ROBOTIQ)}
 FILE_SOURCES: dict[str, TableSource] = {source.SOURCE: source for source in (taxel_csv,)}
 
 
