@@ -5,7 +5,6 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-LINT_STAMP := $(VENV)/.lint-installed
 LINK_TREE := build/lint
 
 .PHONY: demo test lint bench clean
@@ -22,20 +21,16 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2
 
-$(LINT_STAMP): $(STAMP)
-	$(BIN)/pip install --quiet -e '.[dev,lint]'
-	touch $(LINT_STAMP)
-
 # mypy cannot follow setuptools' editable finder through the package-dir mapping: it checks a
-# link tree laid out as the installed package is.
-lint: $(LINT_STAMP)
+# link tree laid out as the installed package is (pyproject.toml points mypy_path at it).
+lint: $(STAMP)
 	$(BIN)/ruff check .
 	rm -rf $(LINK_TREE) && mkdir -p $(LINK_TREE)
 	cp -rs $(CURDIR)/tactile_data $(LINK_TREE)/tactile_data
 	ln -s $(CURDIR)/converters $(LINK_TREE)/tactile_data/converters
 	ln -s $(CURDIR)/viewer $(LINK_TREE)/tactile_data/viewer
 	ln -s $(CURDIR)/schemas $(LINK_TREE)/tactile_data/schemas
-	cd $(LINK_TREE) && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p tactile_data
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/convert.py
