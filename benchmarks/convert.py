@@ -12,11 +12,12 @@
 
 What runs where (section 1). The bare loop: one Python thread calling OpenCV, FFmpeg decoding
 with its default threads (one per core). The conversion: one process, OpenCV with one thread
-(``cv2.setNumThreads(1)``) and FFmpeg with one; MJPEG packets are decoded at reduced scale in
-the converting thread; MPEG-4 frames are decoded in the converting thread and JPEG-encoded and
-preprocessed in an encoder thread per video, which runs on the second core. Wall time is the
-ratio that counts; CPU seconds (every thread of the process) are printed beside it, and their
-ratio is about what the conversion would take on one core.
+(``cv2.setNumThreads(1)``) and FFmpeg with one. MJPEG: everything in the converting thread (the
+packets are decoded at reduced scale for the ML-ready frame). MPEG-4: an encoder thread per
+video decodes, JPEG-encodes and preprocesses its frames while the converting thread writes
+them, so the conversion uses both cores (two cameras: three threads). Wall time is the ratio
+that counts; CPU seconds (every thread of the process) are printed beside it, and their ratio
+is about what the conversion would take on one core.
 
 Each measurement and its baseline are repeated in turn (``--repeats``) and the best of each is
 kept, so that a slow moment of a busy machine does not fall on one of them only. The first

@@ -4,10 +4,11 @@ Motion-JPEG sources (what UVC cameras record) pass their packets through unchang
 standard Huffman tables added where missing) and are decoded at reduced scale in the DCT
 domain; every other codec is decoded and re-encoded as JPEG.
 
-A video that is re-encoded is decoded, JPEG-encoded and preprocessed in a thread of its own,
-at most :data:`ENCODE_AHEAD` frames ahead of the caller, which writes them (OpenCV releases the
-GIL while it works, so the two overlap on two cores; so do the threads of a trial's two
-cameras). Frames come out in decode order; memory does not grow with the video's length.
+A video that is re-encoded is decoded, JPEG-encoded and preprocessed in a thread of its own, at
+most :data:`ENCODE_AHEAD` frames (and the one in hand) ahead of the caller, which writes them
+(OpenCV releases the GIL while it works, so the two overlap on two cores; so do the threads of
+a trial's two cameras). Frames come out in decode order; memory does not grow with the video's
+length.
 """
 
 from __future__ import annotations

@@ -11,6 +11,7 @@ run, interrupted or not.
 from __future__ import annotations
 
 import errno
+import gc
 import hashlib
 import json
 import multiprocessing
@@ -341,6 +342,7 @@ def _warm_up() -> None:
     conversions import or build on first use (ROS types and their CDR serialisers, the Parquet
     and MCAP writers, lazily imported modules) is then ready in this process. Best effort: a
     failure here only leaves the process cold."""
+    cv2.setNumThreads(1)  # as in the workers: no OpenCV thread pool, which a forked child would lack
     try:
         with tempfile.TemporaryDirectory(prefix="tactile-data-warm-up-") as tmp_name:
             from tactile_data.synth.exo import synth_exo_session  # only here: convert needs no synthesiser
@@ -524,7 +526,9 @@ def _write_episodes_table(out: Path) -> None:
 
 def _warm_forkserver() -> None:
     """In the forkserver that :func:`_start_forkserver` spawned (it imports this module): warms it
-    up, Ctrl-C left to the parent meanwhile (as the forkserver leaves it once it serves)."""
+    up, Ctrl-C left to the parent meanwhile (as the forkserver leaves it once it serves); then
+    freezes what it holds out of the garbage collector's sight, so that the collections of the
+    workers forked from it do not copy its memory page by page."""
     if os.environ.pop(WARM_UP_VARIABLE, None) != "1" or threading.current_thread() is not threading.main_thread():
         return
     interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -532,6 +536,8 @@ def _warm_forkserver() -> None:
         _warm_up()
     finally:
         signal.signal(signal.SIGINT, interrupt)
+    gc.collect()
+    gc.freeze()
 
 
 _warm_forkserver()
