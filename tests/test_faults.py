@@ -257,20 +257,29 @@ def _group_alive(pgid: int) -> list[int]:
     return alive
 
 
-@pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGKILL, -9)])
-def test_signals_stop_promptly_and_workers_die_with_their_parent(long_session, tmp_path, signum, code):
-    out = tmp_path / "out"
-    process = subprocess.Popen([*CLI, "convert", str(long_session), str(out), "--jobs", "2", "--quiet"],
+def signal_mid_convert(session: Path, out: Path, jobs: str, signum: int, code: int,
+                       settle_s: float = 0.0) -> tuple[subprocess.Popen, str]:
+    """Starts ``convert`` in its own session, sends ``signum`` once the first episode is in place,
+    and checks that it exits with ``code`` within 5 s; returns the process and its stderr."""
+    process = subprocess.Popen([*CLI, "convert", str(session), str(out), "--jobs", jobs, "--quiet"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
                                env={**os.environ, "PYTHONWARNINGS": "default"})
     deadline = time.monotonic() + 60
     while not list((out / ".tactile-data").glob("*.json")) and time.monotonic() < deadline:
         time.sleep(0.02)
+    time.sleep(settle_s)
     sent = time.monotonic()
     process.send_signal(signum)
     _, stderr = process.communicate(timeout=30)
     assert process.returncode == code
     assert time.monotonic() - sent < 5
+    return process, stderr
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGKILL, -9)])
+def test_signals_stop_promptly_and_workers_die_with_their_parent(long_session, tmp_path, signum, code):
+    out = tmp_path / "out"
+    process, stderr = signal_mid_convert(long_session, out, "2", signum, code)
     time.sleep(0.3)
     assert _group_alive(process.pid) == []  # no worker, no forkserver left writing into OUT
     assert "Traceback" not in stderr
@@ -299,18 +308,7 @@ def long_mpeg4_session(tmp_path_factory) -> Path:
 def test_signals_stop_a_reencoding_conversion_promptly(long_mpeg4_session, tmp_path, signum, code):
     """In one process, a JPEG encoder thread per video: the signal still ends it at once, cleanly."""
     out = tmp_path / "out"
-    process = subprocess.Popen([*CLI, "convert", str(long_mpeg4_session), str(out), "--jobs", "1", "--quiet"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                               env={**os.environ, "PYTHONWARNINGS": "default"})
-    deadline = time.monotonic() + 60
-    while not list((out / ".tactile-data").glob("*.json")) and time.monotonic() < deadline:
-        time.sleep(0.02)
-    time.sleep(0.05)  # into the next trial's frames
-    sent = time.monotonic()
-    process.send_signal(signum)
-    _, stderr = process.communicate(timeout=30)
-    assert process.returncode == code
-    assert time.monotonic() - sent < 5
+    _, stderr = signal_mid_convert(long_mpeg4_session, out, "1", signum, code, settle_s=0.05)  # into the next trial
     expected = "error: terminated" if signum == signal.SIGTERM else "error: interrupted"
     assert stderr.strip().splitlines() == [expected]
     assert 1 <= len(list((out / ".tactile-data").glob("*.json"))) < 6
