@@ -57,7 +57,7 @@ from tactile_data.manifest import (
     read_manifests,
 )
 from tactile_data.opencv import cv2
-from tactile_data.schemas import table_names
+from tactile_data.streams import STREAM_TABLES
 
 __all__ = ["ConvertSummary", "InputError", "TrialResult", "convert"]
 
@@ -115,7 +115,7 @@ class ConvertSummary:
 def episode_files(out: Path, episode_id: str) -> list[Path]:
     """Every place an output of the episode may be (whether there or not)."""
     return [mcap_path_of(out, episode_id),
-            *(out / "dataset" / table / f"{episode_id}.parquet" for table in table_names()[1:])]
+            *(out / "dataset" / table / f"{episode_id}.parquet" for table in STREAM_TABLES)]
 
 
 def remove_files(paths: Iterable[Path]) -> None:
@@ -510,7 +510,7 @@ def _make_folder(out: Path) -> None:
 def _own_folders(out: Path) -> list[Path]:
     """The folders of OUT that hold our files (and may hold our temporaries)."""
     dataset = out / "dataset"
-    return [out / "episodes", dataset, out / STATE_DIR, *(dataset / t for t in table_names()[1:])]
+    return [out / "episodes", dataset, out / STATE_DIR, *(dataset / t for t in STREAM_TABLES)]
 
 
 def _remove_temporaries(out: Path) -> None:
