@@ -174,13 +174,14 @@ def _reencoded(cap: cv2.VideoCapture, size: int, name: str) -> Generator[tuple[b
             put(_END)
 
     encoder = threading.Thread(target=encode_all, name=name)
-    encoder.start()
-    try:
+    try:  # from the start: a signal inside start() must not leave the thread running
+        encoder.start()
         while (item := ready.get()) is not _END:
             if isinstance(item, BaseException):
                 raise item
             assert isinstance(item, tuple)
             yield item[0]
     finally:  # done, failed, closed or interrupted: the encoder stops where it is
-        stop.set()
-        encoder.join()
+        stop.set()  # a thread not yet running sees it first and ends at once
+        if encoder.is_alive():
+            encoder.join()

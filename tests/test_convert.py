@@ -7,6 +7,7 @@ import os
 import shutil
 import sys
 import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -353,6 +354,34 @@ def test_an_encoder_thread_error_fails_the_trial_with_its_message_and_stops_the_
         (f"trial_00{k}", "failed", f"trial_00{k}: MemoryError: no memory for the JPEG encoder") for k in (0, 1)]
     assert [t.name for t in threading.enumerate() if t.name.startswith(video.ENCODER_THREAD)] == []
     assert not list((tmp_path / "out").rglob(".~td.*"))
+
+
+@pytest.mark.parametrize("started", [False, True])
+def test_a_signal_while_the_encoder_thread_starts_leaves_no_thread_behind(tmp_path, monkeypatch, started):
+    """Ctrl-C inside ``Thread.start()`` (before or after the thread runs): the thread still ends, so
+    the interpreter's exit does not wait on an encoder blocked on its full queue."""
+    from tactile_data.converters import video
+
+    synth_exo_session(tmp_path / "raw", episodes=1, seed=6, width=64, height=36, duration_s=2.0, codec="mp4v")
+
+    class Interrupted(threading.Thread):
+        def start(self) -> None:
+            if not self.name.startswith(video.ENCODER_THREAD):
+                return super().start()
+            if started:
+                super().start()
+                time.sleep(0.2)  # the encoder fills its queue and waits for room
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(video.threading, "Thread", Interrupted)
+    frames = video.iter_frames(video.probe(tmp_path / "raw" / "trial_000" / "tactip_0.mp4"))
+    with pytest.raises(KeyboardInterrupt):
+        next(frames)
+    deadline = time.monotonic() + 5
+    while (alive := [t for t in threading.enumerate() if t.name.startswith(video.ENCODER_THREAD)]) and \
+            time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert alive == []
 
 
 def first_trial_in_a_worker(job: convert_module.TrialJob) -> tuple[str | None, list[str], str | None]:
