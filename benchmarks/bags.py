@@ -23,7 +23,7 @@ from tactile_data.convert import convert
 from tactile_data.converters import SOURCES
 from tactile_data.converters.trial import ConvertOptions, Trial
 from tactile_data.formats.episode_writer import EpisodeWriter
-from tactile_data.schemas import typestore
+from tactile_data.ros.typestore import typestore
 from tactile_data.synth.barrett import synth_barrett_session
 
 

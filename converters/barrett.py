@@ -32,10 +32,11 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.assessment import AssessmentParams, grasp_quality
-from tactile_data.converters.bags import TopicMessages
 from tactile_data.converters.hands import HandRecording, HandSource, PadColumns, PadSeries, TableLayout, listing
-from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, TrialError
+from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial
 from tactile_data.episode import Episode
+from tactile_data.errors import TrialError
+from tactile_data.ros.bags import TopicMessages
 
 __all__ = ["BARRETT", "Barrett", "angle_class", "assess", "finger_load", "flexion_joints", "strain_series"]
 

@@ -24,7 +24,6 @@ from tactile_data.converters.trial import (
     ConvertOptions,
     SynthSpec,
     Trial,
-    TrialError,
     read_csv,
     read_times,
     set_phases,
@@ -33,6 +32,7 @@ from tactile_data.converters.trial import (
 from tactile_data.converters.video import VideoError, VideoInfo, iter_frames, probe, video_names
 from tactile_data.converters.witmotion import ImuError, ImuReport, parse_imu_bin, parse_imu_text, read_times_csv
 from tactile_data.episode import LOSS, REPAIR, Episode
+from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord
 from tactile_data.frames import DEFAULT_SIZE, preprocess
 from tactile_data.phases import FrameChange, Signals

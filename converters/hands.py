@@ -19,22 +19,10 @@ from typing import Any, ClassVar, Generic, NamedTuple, TypeVar
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import (
-    JOINT_STATE,
-    TopicMessages,
-    bag_name,
-    bag_types,
-    find_bag,
-    frame_id_of,
-    joint_frame,
-    read_topics,
-    topics_for,
-)
 from tactile_data.converters.trial import (
     ConvertOptions,
     SynthSpec,
     Trial,
-    TrialError,
     Unclaimed,
     read_csv,
     read_times,
@@ -42,11 +30,22 @@ from tactile_data.converters.trial import (
     time_outliers,
 )
 from tactile_data.episode import REPAIR, Episode
+from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.frames import DEFAULT_SIZE
 from tactile_data.phases import Signals, closed_at
+from tactile_data.ros.bags import (
+    JOINT_STATE,
+    TopicMessages,
+    bag_types,
+    find_bag,
+    frame_id_of,
+    joint_frame,
+    read_topics,
+)
 
-__all__ = ["POSITION_PREFIX", "HandRecording", "HandSource", "PadColumns", "PadSeries", "TableLayout", "listing"]
+__all__ = ["POSITION_PREFIX", "HandRecording", "HandSource", "PadColumns", "PadSeries", "TableLayout", "listing",
+           "topics_for"]
 
 POSITION_PREFIX = "pos_"
 LISTED = 6  # column names an error lists before "and N more"
@@ -244,13 +243,14 @@ class HandSource(ABC, Generic[Setup]):
         """Reads the hand's bag: its taxels (:meth:`bag_pads`) and joint states.
 
         Raises:
-            TrialError: See :func:`tactile_data.converters.bags.read_topics`, and :meth:`bag_pads`.
+            TrialError: See :func:`tactile_data.ros.bags.read_topics`, and :meth:`bag_pads`.
         """
         paths = find_bag(trial.path)
         topics = topics_for(trial, self.DEFAULT_TOPICS, options)
-        found, notes = read_topics(trial, paths, {topics["taxels"]: self.TAXEL_TYPE, topics["joints"]: JOINT_STATE})
+        rel = bag_name(trial, paths)
+        found, notes = read_topics(paths, rel, {topics["taxels"]: self.TAXEL_TYPE, topics["joints"]: JOINT_STATE})
         taxels = found[topics["taxels"]]
-        pads, pad_notes = self.bag_pads(bag_name(trial, paths), taxels, setup)
+        pads, pad_notes = self.bag_pads(rel, taxels, setup)
         return HandRecording(taxels.t_ns, pads, joint_frame(found[topics["joints"]]), [*notes, *pad_notes],
                              frame_id_of(taxels))
 
@@ -289,11 +289,37 @@ class HandSource(ABC, Generic[Setup]):
         return HandRecording(t, pads, joint_rows(t, joints), notes)
 
 
+def bag_name(trial: Trial, paths: Sequence[Path]) -> str:
+    """A bag as errors name it: ``trial_007/x.bag`` (split bags: ``trial_007/x_0.bag, x_1.bag``)."""
+    return trial.rel(", ".join(p.name for p in paths))
+
+
+def topics_for(trial: Trial, defaults: Mapping[str, str], options: ConvertOptions | None) -> dict[str, str]:
+    """Returns stream -> topic: a source's defaults with the ``--topic NAME=TOPIC`` overrides.
+
+    Raises:
+        TrialError: An override names a stream the source does not read, or gives two streams
+            one topic.
+    """
+    overrides = options.topics if options is not None else {}
+    unknown = sorted(set(overrides) - set(defaults))
+    if unknown:
+        raise TrialError(f"{trial.episode_id}: --topic names unknown stream {unknown[0]!r} "
+                         f"(this source reads {', '.join(defaults)})")
+    topics = {stream: overrides.get(stream, topic) for stream, topic in defaults.items()}
+    streams = list(topics)
+    shared = next(((a, b) for i, a in enumerate(streams) for b in streams[i + 1:] if topics[a] == topics[b]), None)
+    if shared:
+        raise TrialError(f"{trial.episode_id}: --topic gives {shared[0]} and {shared[1]} one topic, "
+                         f"{topics[shared[0]]}; each stream needs its own")
+    return topics
+
+
 _SEEN_TYPES: dict[tuple[Any, ...], dict[str, str]] = {}  # the last bag's connection list: each hand detects
 
 
 def _bag_types(paths: Sequence[Path], rel: str) -> dict[str, str]:
-    """:func:`~tactile_data.converters.bags.bag_types`, the last bag's remembered while its files
+    """:func:`~tactile_data.ros.bags.bag_types`, the last bag's remembered while its files
     are unchanged (every hand asks for it when a trial is detected).
 
     Raises:

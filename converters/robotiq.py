@@ -24,7 +24,6 @@ from typing import Any, TypeGuard
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.bags import TopicMessages
 from tactile_data.converters.hands import (
     POSITION_PREFIX,
     HandRecording,
@@ -34,8 +33,10 @@ from tactile_data.converters.hands import (
     TableLayout,
     listing,
 )
-from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, TrialError
+from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial
 from tactile_data.episode import Episode
+from tactile_data.errors import TrialError
+from tactile_data.ros.bags import TopicMessages
 
 __all__ = ["PADS_NAME", "ROBOTIQ", "Pad", "Robotiq", "finger_joints", "read_pads"]
 

@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.trial import ConvertOptions, TrialError
+from tactile_data.converters.trial import ConvertOptions
 from tactile_data.converters.trial import RowError as FailedRow
 from tactile_data.episode import Episode
+from tactile_data.errors import TrialError
 
 __all__ = ["SOURCE", "RowError", "TableError", "detect_file", "read_table"]
 

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.episode import LABELS, PHASES, REPAIR, Episode
+from tactile_data.errors import TrialError
 from tactile_data.phases import Signals, resolve_phases
 from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 
@@ -48,10 +49,6 @@ MAX_META_BYTES = 16 << 20  # trial.json, phases.json, labels.csv: a few kB in pr
 MAX_DATA_BYTES = 2 << 30  # a recording read whole (CSV tables, imu.bin, IMU text exports): days of it
 INT64_MAX = 2**63 - 1
 INT32_MAX = 2**31 - 1
-
-
-class TrialError(ValueError):
-    """A trial cannot be converted; the message is one line naming the file and the problem."""
 
 
 class RowError(TrialError):

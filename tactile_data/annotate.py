@@ -9,8 +9,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tactile_data.converters import SOURCES
-from tactile_data.converters.trial import MAX_META_BYTES, TrialError, apply_phases, check_file, parse_phases
+from tactile_data.converters.trial import MAX_META_BYTES, apply_phases, check_file, parse_phases
 from tactile_data.episode import PHASES, Episode
+from tactile_data.errors import TrialError
 from tactile_data.formats.mcap_episode import read_mcap_episode, rewrite_mcap_episode
 from tactile_data.formats.parquet_dataset import EPISODES_FILE, open_dataset, read_episode_rows, write_episodes_table
 from tactile_data.locate import Located

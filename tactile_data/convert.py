@@ -36,13 +36,13 @@ from tactile_data.converters.trial import (
     MAX_DATA_BYTES,
     ConvertOptions,
     Trial,
-    TrialError,
     check_file,
     hash_inputs,
     read_labels_csv,
 )
 from tactile_data.discover import InputError, find_trials, input_files
 from tactile_data.episode import Episode
+from tactile_data.errors import TrialError
 from tactile_data.formats.episode_record import content_hash
 from tactile_data.formats.episode_writer import FORMATS, EpisodeWriter, fill_writer, mcap_path_of
 from tactile_data.formats.parquet_dataset import write_episodes_table

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tactile_data.converters import FILE_SOURCES, SOURCES, detect_source, expected_files
-from tactile_data.converters.trial import MAX_DATA_BYTES, TrialError, check_file
+from tactile_data.converters.trial import MAX_DATA_BYTES, check_file
+from tactile_data.errors import TrialError
 from tactile_data.manifest import STATE_DIR
 
 __all__ = ["Discovery", "Found", "InputError", "MAX_STREAMED_BYTES", "find_trials", "input_files"]

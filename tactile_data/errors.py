@@ -1,4 +1,4 @@
-"""Errors of reading episode files, one line each, naming the file."""
+"""The package's errors that reach users: one line each, naming the file."""
 
 from __future__ import annotations
 
@@ -6,7 +6,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["EpisodeFileError", "reading"]
+__all__ = ["EpisodeFileError", "TrialError", "reading"]
+
+
+class TrialError(ValueError):
+    """A trial cannot be converted; the message is one line naming the file and the problem."""
 
 
 class EpisodeFileError(ValueError):

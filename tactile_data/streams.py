@@ -10,10 +10,10 @@ An episode's streams are named as CONTRACT §4 says (``tactip_<k>``, ``imu``, ``
 - whether it is a frame stream (frames are written one at a time, never held whole),
 - for long-form streams, the column that tells the rows of one sample apart (``sample_key``),
 - how its rows become messages and back (:meth:`StreamKind.to_messages`,
-  :meth:`StreamKind.from_messages`, implemented in :mod:`tactile_data.formats.ros_messages`).
+  :meth:`StreamKind.from_messages`, implemented in :mod:`tactile_data.ros.messages`).
 
 Everything else (the writers, readers, ``validate`` and ``info``) asks this module. Adding a kind
-is one entry here, its table layout in ``schemas/tables`` and its codec in ``ros_messages``.
+is one entry here, its table layout in ``schemas/tables`` and its codec in :mod:`tactile_data.ros.messages`.
 
 ``phases`` is an episode-level kind: no table (the episode row holds the bounds), its MCAP topic
 written from the episode. The one MCAP topic of no stream is :data:`EPISODE_INFO`.
@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import pandas as pd
 
-    from tactile_data.formats.ros_messages import Message
+    from tactile_data.ros.messages import Message
 
 __all__ = [
     "DATASET_TABLES",
@@ -94,7 +94,7 @@ class StreamKind:
 
     def to_messages(self, stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Message]:
         """Yields the messages of a whole sample stream, in row order (not for frames, which go
-        one at a time: :func:`tactile_data.formats.ros_messages.frame_message`)."""
+        one at a time: :func:`tactile_data.ros.messages.frame_message`)."""
         to_messages = _codecs()[self.name].to_messages
         if to_messages is None:
             raise TypeError(f"{stream}: {self.name} are not written as a whole stream")
@@ -109,7 +109,7 @@ class StreamKind:
 
 def _codecs() -> dict[str, Any]:
     # The codecs need rosbags' typestore: loaded when first used (the CLI starts without it).
-    codecs: dict[str, Any] = import_module("tactile_data.formats.ros_messages").CODECS
+    codecs: dict[str, Any] = import_module("tactile_data.ros.messages").CODECS
     return codecs
 
 

@@ -26,10 +26,11 @@ from tactile_data.formats.dataset_card import CARD_FILE, card_text
 from tactile_data.formats.episode_record import FIELDS
 from tactile_data.formats.mcap_episode import METADATA_NAME, mcap_errors, mcap_size
 from tactile_data.formats.parquet_dataset import EPISODES_FILE, STREAMS_FILE, read_episode_rows, read_parquet
-from tactile_data.formats.ros_messages import ns_of
+from tactile_data.formats.tables import table_schema
 from tactile_data.locate import Located
 from tactile_data.manifest import STATE_DIR, output_problems, read_manifests
-from tactile_data.schemas import msgdef, table_schema, typestore
+from tactile_data.ros.messages import ns_of
+from tactile_data.ros.typestore import msgdef, typestore
 from tactile_data.streams import (
     EPISODE_INFO,
     KINDS,

@@ -16,7 +16,7 @@ from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
 from conftest import T0
-from tactile_data.schemas import typestore
+from tactile_data.ros.typestore import typestore
 from tactile_data.synth.bags import KINDS, BagWriter, Record, header, write_bag
 
 __all__ = ["CUSTOM", "JOINT_STATE", "KINDS", "T0", "BagWriter", "Record", "bag_path", "custom_store", "joint_state",

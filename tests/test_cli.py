@@ -15,8 +15,9 @@ import pytest
 
 import tactile_data as td
 from tactile_data.cli import build_parser, main
-from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, TrialError, read_csv, read_times, set_phases
+from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, read_csv, read_times, set_phases
 from tactile_data.episode import Episode
+from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.phases import Signals
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from tactile_data.atomic import atomic_path
-from tactile_data.schemas import table_schema
+from tactile_data.formats.tables import table_schema
 from tactile_data.streams import DATASET_TABLES, KINDS, STREAM_TABLES, sort_streams
 
 __all__ = ["CARD_FILE", "card_configs", "card_tables", "card_text", "write_card"]

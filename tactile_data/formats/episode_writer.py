@@ -33,10 +33,10 @@ from tactile_data.atomic import DiskFull, Stage
 from tactile_data.episode import Episode
 from tactile_data.formats.mcap_episode import McapEpisodeWriter
 from tactile_data.formats.parquet_dataset import StreamStats, StreamTableWriter, episode_row
-from tactile_data.formats.ros_messages import Message, episode_messages, frame_message
 from tactile_data.frames import DEFAULT_SIZE, preprocess
 from tactile_data.opencv import cv2
-from tactile_data.schemas import typestore
+from tactile_data.ros.messages import Message, episode_messages, frame_message
+from tactile_data.ros.typestore import typestore
 from tactile_data.streams import is_frame_stream, kind_of, sort_streams
 
 __all__ = ["FORMATS", "EpisodeWriter", "FrameRecord", "fill_writer", "mcap_path_of", "write_episode"]

@@ -31,8 +31,8 @@ from tactile_data.atomic import Stage, atomic_path
 from tactile_data.episode import Episode
 from tactile_data.errors import EpisodeFileError, reading
 from tactile_data.formats.episode_record import episode_fields, from_fields
-from tactile_data.formats.ros_messages import Message, episode_messages
-from tactile_data.schemas import msgdef, typestore
+from tactile_data.ros.messages import Message, episode_messages
+from tactile_data.ros.typestore import msgdef, typestore
 from tactile_data.streams import EPISODE_INFO, PHASES, find_kind, sort_streams, stream_of_topic
 
 __all__ = [
@@ -113,7 +113,7 @@ class McapEpisodeWriter:
 
     def finish(self, episode: Episode) -> None:
         """Writes the metadata record and the summary, then moves the file into place (the
-        episode-level messages, :func:`~tactile_data.formats.ros_messages.episode_messages`, are
+        episode-level messages, :func:`~tactile_data.ros.messages.episode_messages`, are
         the caller's to write in time order with the others)."""
         self._writer.add_metadata(METADATA_NAME, episode_fields(episode))
         self._writer.finish()

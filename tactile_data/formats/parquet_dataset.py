@@ -32,7 +32,7 @@ from tactile_data.atomic import Stage, atomic_path
 from tactile_data.episode import PHASES, Episode, Frame
 from tactile_data.errors import reading
 from tactile_data.formats.episode_record import episode_fields, from_values
-from tactile_data.schemas import table_schema
+from tactile_data.formats.tables import table_schema
 from tactile_data.streams import kind_of, sort_streams, table_of_stream
 
 __all__ = [

@@ -23,7 +23,7 @@ from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from tactile_data.schemas import own_types, typestore
+from tactile_data.ros.typestore import own_types, typestore
 
 __all__ = ["KINDS", "BagWriter", "Headers", "Record", "header", "ros1_typestore", "write_bag"]
 
@@ -74,7 +74,7 @@ class BagWriter:
     Args:
         path: The ``.bag`` / ``.mcap`` file or the ROS 2 bag folder; it must not exist.
         kind: One of :data:`KINDS` (``"ros2"`` means ``"sqlite3"``).
-        store: The typestore of the messages (default: :func:`tactile_data.schemas.typestore`).
+        store: The typestore of the messages (default: :func:`tactile_data.ros.typestore.typestore`).
         definitions: ``False`` strips the message definitions of an sqlite3 bag when it closes
             (a bag from before ROS 2 Iron).
 

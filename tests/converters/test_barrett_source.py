@@ -16,9 +16,10 @@ from tactile_data.assessment import AssessmentParams, grasp_quality
 from tactile_data.convert import convert
 from tactile_data.converters import detect_source
 from tactile_data.converters.barrett import BARRETT, angle_class
-from tactile_data.converters.trial import ConvertOptions, TrialError
+from tactile_data.converters.trial import ConvertOptions
+from tactile_data.errors import TrialError
 from tactile_data.phases import SETTLE_S, Signals, closed_at, segment_phases
-from tactile_data.schemas import typestore
+from tactile_data.ros.typestore import typestore
 
 TACTILE = "bhand_controller/msg/TactileArray"
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -534,7 +535,7 @@ def test_csv_rows_out_of_order_are_sorted(tmp_path):
 
 def test_the_bags_frame_ids_are_kept_and_an_empty_one_becomes_the_streams_name(tmp_path):
     from tactile_data.formats.mcap_episode import open_mcap
-    from tactile_data.schemas import typestore
+    from tactile_data.ros.typestore import typestore
     from tactile_data.synth.barrett import synth_barrett_session
 
     raw = tmp_path / "raw"

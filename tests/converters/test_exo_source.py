@@ -19,9 +19,10 @@ import pytest
 from mcap.reader import make_reader
 
 from tactile_data.converters import exo, video
-from tactile_data.converters.trial import Trial, TrialError
+from tactile_data.converters.trial import Trial
 from tactile_data.discover import find_trials
 from tactile_data.episode import Episode
+from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord, mcap_path_of
 from tactile_data.frames import preprocess
 from tactile_data.opencv import cv2

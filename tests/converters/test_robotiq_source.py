@@ -14,9 +14,10 @@ from bagtools import T0, joint_state, stamp, write_bag
 from tactile_data.convert import convert
 from tactile_data.converters import detect_source
 from tactile_data.converters.robotiq import ROBOTIQ, Pad, read_pads
-from tactile_data.converters.trial import Trial, TrialError
+from tactile_data.converters.trial import Trial
+from tactile_data.errors import TrialError
 from tactile_data.phases import segment_phases
-from tactile_data.schemas import typestore
+from tactile_data.ros.typestore import typestore
 
 RATE_HZ = 50.0
 JOINTS = ["finger_1_joint_1", "finger_2_joint_1", "finger_middle_joint_1", "palm_finger_1_joint"]

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from tactile_data.converters.taxel_csv import SOURCE, TableError, detect_file, read_table
-from tactile_data.converters.trial import ConvertOptions, TrialError
+from tactile_data.converters.trial import ConvertOptions
+from tactile_data.errors import TrialError
 
 REAL = Path(os.environ.get("TACTILE_DATA_REAL", Path(__file__).parents[2] / ".." / "shared" / "real")) / "bts3"
 REAL_FILE = REAL / "biotac-palmdown-grasps.csv"

@@ -13,7 +13,6 @@ import pytest
 from tactile_data.converters.trial import (
     MAX_META_BYTES,
     Trial,
-    TrialError,
     Unclaimed,
     apply_phases,
     read_csv,
@@ -24,6 +23,7 @@ from tactile_data.converters.trial import (
     time_outliers,
 )
 from tactile_data.episode import Episode
+from tactile_data.errors import TrialError
 from tactile_data.phases import Signals
 
 

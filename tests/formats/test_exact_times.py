@@ -17,7 +17,7 @@ from conftest import T0
 from tactile_data.episode import PHASES, Episode
 from tactile_data.formats.episode_writer import mcap_path_of, write_episode
 from tactile_data.formats.parquet_dataset import write_episodes_table
-from tactile_data.schemas import table_schema
+from tactile_data.formats.tables import table_schema
 
 MCAP_MAX_NS = 2**31 * 10**9 - 1  # builtin_interfaces/Time: int32 seconds (header stamps, GraspPhase)
 INT64_MAX = 2**63 - 1

@@ -22,10 +22,11 @@ from tactile_data.formats import mcap_episode
 from tactile_data.formats.episode_writer import mcap_path_of, write_episode
 from tactile_data.formats.mcap_episode import McapEpisodeWriter, rewrite_mcap_episode
 from tactile_data.formats.parquet_dataset import write_episodes_table
-from tactile_data.formats.ros_messages import Message as OurMessage
+from tactile_data.formats.tables import table_names
 from tactile_data.info import describe
 from tactile_data.locate import locate
-from tactile_data.schemas import table_names, typestore
+from tactile_data.ros.messages import Message as OurMessage
+from tactile_data.ros.typestore import typestore
 from tactile_data.streams import (
     DATASET_TABLES,
     KINDS,

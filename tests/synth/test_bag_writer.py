@@ -10,7 +10,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from bagtools import CUSTOM, JOINT_STATE, T0, bag_path, custom_store, joints_records, stamp
-from tactile_data.schemas import typestore
+from tactile_data.ros.typestore import typestore
 from tactile_data.synth.bags import KINDS, BagWriter, header, ros1_typestore, write_bag
 
 TACTILE = "bhand_controller/msg/TactileArray"

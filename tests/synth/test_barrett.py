@@ -12,7 +12,7 @@ from rosbags.highlevel import AnyReader
 
 from synthtools import assert_deterministic, row_at
 from tactile_data import assessment
-from tactile_data.schemas import typestore
+from tactile_data.ros.typestore import typestore
 from tactile_data.synth import barrett
 from tactile_data.synth.barrett import (
     BARRETT_CHAIN,

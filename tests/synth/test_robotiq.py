@@ -11,7 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from synthtools import assert_deterministic, row_at
-from tactile_data.schemas import typestore
+from tactile_data.ros.typestore import typestore
 from tactile_data.synth.robotiq import JOINT_NAMES, PADS, PROTOTYPES, synth_robotiq_session
 
 EPISODES, SEED = 160, 1

@@ -1,5 +1,5 @@
 """Many messages of one topic deserialised at once, into columns (the inverse of
-:mod:`tactile_data.formats.cdr_bulk`).
+:mod:`tactile_data.ros.bulk_encode`).
 
 rosbags deserialises one message at a time, which costs about as much as reading the bag. The
 messages of a topic nearly always share one layout (the same frame id, joint names, pad names

@@ -24,22 +24,20 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
 from tactile_data.episode import REPAIR
-from tactile_data.formats.bulk_decode import Columns, Decoded, Encoding, decode_columns
-from tactile_data.schemas import typestore
+from tactile_data.errors import TrialError
+from tactile_data.ros.bulk_decode import Columns, Decoded, Encoding, decode_columns
+from tactile_data.ros.typestore import typestore
 from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 
 __all__ = [
     "JOINT_STATE",
     "TopicMessages",
-    "bag_name",
     "bag_types",
     "find_bag",
     "joint_frame",
     "open_bag",
     "read_topics",
-    "topics_for",
 ]
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -60,7 +58,7 @@ class TopicMessages:
         topic: The topic.
         msgtype: Its message type.
         t_ns: Message times: ``header.stamp``, else the bag's receive time.
-        groups: The messages by layout (:class:`~tactile_data.formats.bulk_decode.Columns`;
+        groups: The messages by layout (:class:`~tactile_data.ros.bulk_decode.Columns`;
             their ``index`` are positions in ``t_ns``).
     """
 
@@ -100,11 +98,6 @@ def _holds_ros2_storage(folder: Path) -> bool:
     """Whether a folder holds rosbag2 storage files named after it: a ROS 2 bag folder."""
     return folder.is_dir() and any(p.suffix in ROS2_STORAGE and folder.name in (p.stem, SPLIT_BAG.sub("", p.stem))
                                    for p in folder.iterdir())
-
-
-def bag_name(trial: Trial, paths: Sequence[Path]) -> str:
-    """A bag as errors name it: ``trial_007/x.bag`` (split bags: ``trial_007/x_0.bag, x_1.bag``)."""
-    return trial.rel(", ".join(p.name for p in paths))
 
 
 def _kind(path: Path) -> str:
@@ -155,45 +148,23 @@ def bag_types(paths: Sequence[Path], rel: str) -> dict[str, str]:
         return {c.topic: c.msgtype for c in reader.connections}
 
 
-def topics_for(trial: Trial, defaults: Mapping[str, str], options: ConvertOptions | None) -> dict[str, str]:
-    """Returns stream -> topic: a source's defaults with the ``--topic NAME=TOPIC`` overrides.
-
-    Raises:
-        TrialError: An override names a stream the source does not read, or gives two streams
-            one topic.
-    """
-    overrides = options.topics if options is not None else {}
-    unknown = sorted(set(overrides) - set(defaults))
-    if unknown:
-        raise TrialError(f"{trial.episode_id}: --topic names unknown stream {unknown[0]!r} "
-                         f"(this source reads {', '.join(defaults)})")
-    topics = {stream: overrides.get(stream, topic) for stream, topic in defaults.items()}
-    streams = list(topics)
-    shared = next(((a, b) for i, a in enumerate(streams) for b in streams[i + 1:] if topics[a] == topics[b]), None)
-    if shared:
-        raise TrialError(f"{trial.episode_id}: --topic gives {shared[0]} and {shared[1]} one topic, "
-                         f"{topics[shared[0]]}; each stream needs its own")
-    return topics
-
-
-def read_topics(trial: Trial, paths: Sequence[Path],
+def read_topics(paths: Sequence[Path], rel: str,
                 wanted: Mapping[str, str]) -> tuple[dict[str, TopicMessages], list[str]]:
     """Reads some topics of a bag in one pass; returns them by topic and report lines.
 
-    The messages of each topic are decoded in bulk (:mod:`tactile_data.formats.bulk_decode`);
+    The messages of each topic are decoded in bulk (:mod:`tactile_data.ros.bulk_decode`);
     messages that rosbags cannot deserialise, and those whose time jumps far from both
     neighbours (:func:`~tactile_data.stamps.jump_outliers`), are counted, reported and left out.
 
     Args:
-        trial: The trial (for error messages).
         paths: The bag, as :func:`find_bag` returns it.
+        rel: The bag as errors name it (``trial_007/x.bag``).
         wanted: Topic -> the message type it must have (one with a ``header``).
 
     Raises:
         TrialError: The bag cannot be read (:func:`open_bag`); a topic is missing, empty, of
             another type, or of a type that neither the bag nor ``schemas/`` defines.
     """
-    rel = bag_name(trial, paths)
     sinks: dict[str, tuple[list[bytes], list[int]]] = {topic: ([], []) for topic in wanted}
     with open_bag(paths, rel) as reader:
         connections = _connections(reader, rel, wanted)

@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.episode import Episode, Frame
-from tactile_data.formats.cdr_bulk import joint_state_template, taxel_array_template
-from tactile_data.schemas import typestore
+from tactile_data.ros.bulk_encode import joint_state_template, taxel_array_template
+from tactile_data.ros.typestore import typestore
 from tactile_data.streams import DISPLACEMENT, EPISODE_INFO, FRAMES, IMU, JOINTS, KINDS, PHASES, TAXELS
 
 __all__ = [

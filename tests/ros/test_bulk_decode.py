@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
-from tactile_data.formats import bulk_decode
-from tactile_data.formats.bulk_decode import FEW, decode_columns
-from tactile_data.schemas import typestore
+from tactile_data.ros import bulk_decode
+from tactile_data.ros.bulk_decode import FEW, decode_columns
+from tactile_data.ros.typestore import typestore
 
 KITCHEN = "tactile_test/msg/Kitchen"
 DEFINITION = """

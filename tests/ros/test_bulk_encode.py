@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tactile_data.formats.cdr_bulk import joint_state_template, taxel_array_template
-from tactile_data.schemas import typestore
+from tactile_data.ros.bulk_encode import joint_state_template, taxel_array_template
+from tactile_data.ros.typestore import typestore
 
 names = st.text(st.characters(codec="utf-8", exclude_characters="\0"), max_size=12)
 times = st.lists(st.integers(0, 2**31 * 10**9 - 1), min_size=1, max_size=4)  # int32 seconds, as ROS 2

@@ -26,12 +26,19 @@ from bagtools import (
     stamp,
     write_bag,
 )
-from tactile_data.converters.bags import bag_types, find_bag, joint_frame, read_topics, topics_for
-from tactile_data.converters.trial import ConvertOptions, Trial, TrialError
-from tactile_data.formats.bulk_decode import FEW
-from tactile_data.schemas import typestore
+from tactile_data.converters.hands import bag_name, topics_for
+from tactile_data.converters.trial import ConvertOptions, Trial
+from tactile_data.errors import TrialError
+from tactile_data.ros.bags import bag_types, find_bag, joint_frame, read_topics
+from tactile_data.ros.bulk_decode import FEW
+from tactile_data.ros.typestore import typestore
 
 JOINTS_WANTED = {"/joint_states": JOINT_STATE}
+
+
+def read(trial: Trial, paths: list[Path], wanted: dict[str, str]) -> tuple[dict, list[str]]:
+    """:func:`read_topics` with the bag named from its trial, as the hand sources name it."""
+    return read_topics(paths, bag_name(trial, paths), wanted)
 
 
 def messages(data: Any) -> list[Any]:
@@ -54,7 +61,7 @@ def test_find_bag_reads_split_ros1_bags_as_one(tmp_path):
     first = write_bag(bag_path(tmp_path, "ros1", "rec_0"), "ros1", records[:3])
     second = write_bag(bag_path(tmp_path, "ros1", "rec_1"), "ros1", records[3:])
     assert find_bag(tmp_path) == [first, second]
-    found, _ = read_topics(Trial(tmp_path), [first, second], JOINTS_WANTED)
+    found, _ = read(Trial(tmp_path), [first, second], JOINTS_WANTED)
     assert len(found["/joint_states"].t_ns) == 6
 
 
@@ -107,7 +114,7 @@ def test_a_bag_that_cannot_be_opened_is_one_line_naming_it(tmp_path, broken):
 def test_read_topics_gives_header_times_and_joint_frame(tmp_path, kind):
     trial = Trial(tmp_path / "trial_007")
     path = write_bag(bag_path(trial.path, kind), kind, joints_records(effort=[0.5, 0.25]))
-    found, notes = read_topics(trial, [path], JOINTS_WANTED)
+    found, notes = read(trial, [path], JOINTS_WANTED)
     data = found["/joint_states"]
     assert data.t_ns.tolist() == [T0 + i * 10_000_000 for i in range(5)]
     assert notes == ["/joint_states: 5 messages"]
@@ -121,7 +128,7 @@ def test_unset_header_stamp_takes_the_bag_time(tmp_path):
     records = [("/joint_states", JOINT_STATE, T0 + 1000 * i + 7, joint_state(T0 + 1000 * i, ["a"], [i], stamped=i != 1))
                for i in range(3)]
     path = write_bag(tmp_path / "x.bag", "ros1", records)
-    found, _ = read_topics(Trial(tmp_path), [path], JOINTS_WANTED)
+    found, _ = read(Trial(tmp_path), [path], JOINTS_WANTED)
     assert found["/joint_states"].t_ns.tolist() == [T0, T0 + 1007, T0 + 2000]
 
 
@@ -130,7 +137,7 @@ def test_out_of_order_stamps_are_sorted_and_reported(tmp_path):
     records = [("/joint_states", JOINT_STATE, T0 + i, joint_state(T0 + 1000 * k, ["a"], [k]))
                for i, k in enumerate(order)]
     path = write_bag(tmp_path / "x.bag", "ros1", records)
-    found, notes = read_topics(Trial(tmp_path), [path], JOINTS_WANTED)
+    found, notes = read(Trial(tmp_path), [path], JOINTS_WANTED)
     data = found["/joint_states"]
     assert data.t_ns.tolist() == [T0 + 1000 * k for k in range(4)]
     assert [m.position[0] for m in messages(data)] == [0, 1, 2, 3]
@@ -142,7 +149,7 @@ def test_a_stamp_far_from_both_neighbours_is_dropped_as_a_repair(tmp_path, n):
     records = joints_records(n)
     topic, msgtype, t, _ = records[2]
     records[2] = (topic, msgtype, t, joint_state(t + 10**15, ["a", "b"], [2, -2]))  # stamped 10^6 s late
-    found, notes = read_topics(Trial(tmp_path), [write_bag(tmp_path / "x.bag", "ros1", records)], JOINTS_WANTED)
+    found, notes = read(Trial(tmp_path), [write_bag(tmp_path / "x.bag", "ros1", records)], JOINTS_WANTED)
     data = found["/joint_states"]
     kept = [i for i in range(n) if i != 2]
     assert data.t_ns.tolist() == [T0 + i * 10_000_000 for i in kept]
@@ -156,7 +163,7 @@ def test_missing_topic_names_the_topics_there_are(tmp_path):
     trial = Trial(tmp_path / "trial_007")
     path = write_bag(bag_path(trial.path, "ros1", "x"), "ros1", joints_records() + joints_records(topic="/b"))
     with pytest.raises(TrialError) as error:
-        read_topics(trial, [path], {"/bhand_node/tact_array": "bhand_controller/msg/TactileArray"})
+        read(trial, [path], {"/bhand_node/tact_array": "bhand_controller/msg/TactileArray"})
     assert str(error.value) == "trial_007/x.bag: no topic /bhand_node/tact_array (has /b, /joint_states)"
 
 
@@ -164,7 +171,7 @@ def test_topic_of_another_type_is_an_error(tmp_path):
     path = write_bag(tmp_path / "x.bag", "ros1", joints_records())
     with pytest.raises(TrialError, match=r"x.bag: topic /joint_states is of type sensor_msgs/msg/JointState, "
                                          r"expected tactile_msgs/msg/TaxelArray$"):
-        read_topics(Trial(tmp_path), [path], {"/joint_states": "tactile_msgs/msg/TaxelArray"})
+        read(Trial(tmp_path), [path], {"/joint_states": "tactile_msgs/msg/TaxelArray"})
 
 
 def test_bag_without_definitions_is_read_with_schemas(tmp_path):
@@ -175,7 +182,7 @@ def test_bag_without_definitions_is_read_with_schemas(tmp_path):
     path = write_bag(tmp_path / "bag", "sqlite3", [("/taxels", "tactile_msgs/msg/TaxelArray", T0, taxels)],
                      definitions=False)
     assert bag_types([path], "bag") == {"/taxels": "tactile_msgs/msg/TaxelArray"}
-    found, _ = read_topics(Trial(tmp_path), [path], {"/taxels": "tactile_msgs/msg/TaxelArray"})
+    found, _ = read(Trial(tmp_path), [path], {"/taxels": "tactile_msgs/msg/TaxelArray"})
     assert messages(found["/taxels"])[0].pads[0].values[0] == 1.0
 
 
@@ -184,7 +191,7 @@ def test_type_found_nowhere_is_an_error_naming_topic_and_type(tmp_path):
     grip = store.types[CUSTOM](header=stamp(T0, store), force=1.0)
     path = write_bag(tmp_path / "bag", "sqlite3", [("/grip", CUSTOM, T0, grip)], store=store, definitions=False)
     with pytest.raises(TrialError) as error:
-        read_topics(Trial(tmp_path), [path], {"/grip": CUSTOM})
+        read(Trial(tmp_path), [path], {"/grip": CUSTOM})
     assert str(error.value) == (f"{tmp_path.name}/bag: topic /grip is of type {CUSTOM}, which neither the bag nor "
                                 "schemas/ defines")
 
@@ -193,7 +200,7 @@ def test_custom_type_with_embedded_definition_reads(tmp_path):
     store = custom_store()
     grip = store.types[CUSTOM](header=stamp(T0, store), force=2.5)
     path = write_bag(tmp_path / "x.bag", "ros1", [("/grip", CUSTOM, T0, grip)], store=store)
-    found, _ = read_topics(Trial(tmp_path), [path], {"/grip": CUSTOM})
+    found, _ = read(Trial(tmp_path), [path], {"/grip": CUSTOM})
     assert messages(found["/grip"])[0].force == 2.5
 
 
@@ -201,7 +208,7 @@ def test_empty_topic_is_an_error(tmp_path):
     with Ros1Writer(tmp_path / "x.bag") as writer:
         writer.add_connection("/joint_states", JOINT_STATE, typestore=typestore())
     with pytest.raises(TrialError, match=r"x.bag: topic /joint_states holds no messages$"):
-        read_topics(Trial(tmp_path), [tmp_path / "x.bag"], JOINTS_WANTED)
+        read(Trial(tmp_path), [tmp_path / "x.bag"], JOINTS_WANTED)
 
 
 def test_unreadable_bag_is_an_error(tmp_path):
@@ -209,7 +216,7 @@ def test_unreadable_bag_is_an_error(tmp_path):
     trial.path.mkdir()
     (trial.path / "broken.bag").write_bytes(b"#ROSBAG V2.0\nnot really")
     with pytest.raises(TrialError, match=r"^trial_001/broken.bag: cannot read the bag \("):
-        read_topics(trial, [trial.path / "broken.bag"], JOINTS_WANTED)
+        read(trial, [trial.path / "broken.bag"], JOINTS_WANTED)
 
 
 def test_a_bag_damaged_after_its_index_fails_while_reading(tmp_path):
@@ -219,7 +226,7 @@ def test_a_bag_damaged_after_its_index_fails_while_reading(tmp_path):
     path.write_bytes(data.replace(b"op=\x02", b"op=\x09", 1))  # the first message record's opcode
     assert bag_types([path], "trial_001/x.bag")  # its index still opens
     with pytest.raises(TrialError, match=r"^trial_001/x.bag: cannot read the bag \(not a readable ROS1 bag: [^\n]+\)$"):
-        read_topics(trial, [path], JOINTS_WANTED)
+        read(trial, [path], JOINTS_WANTED)
 
 
 def test_topics_for_applies_overrides_and_rejects_unknown_streams(tmp_path):
@@ -242,7 +249,7 @@ def test_joint_frame_of_several_layouts_out_of_order_keeps_time_and_joint_order(
     records = [("/joint_states", JOINT_STATE, T0 + i,
                 joint_state(T0 + 1000 * k, names[i], [10 * k + j for j in range(len(names[i]))]))
                for i, k in enumerate(order)]
-    found, _ = read_topics(Trial(tmp_path), [write_bag(tmp_path / "x.bag", "ros1", records)], JOINTS_WANTED)
+    found, _ = read(Trial(tmp_path), [write_bag(tmp_path / "x.bag", "ros1", records)], JOINTS_WANTED)
     data = found["/joint_states"]
     assert len(data.groups) == 2
     df = joint_frame(data)
@@ -268,7 +275,7 @@ def test_messages_that_cannot_be_deserialised_are_counted_and_left_out(tmp_path,
             connection = writer.add_connection("/joint_states", JOINT_STATE, typestore=store)
             for (_, _, t, _), raw in zip(records, raws):
                 writer.write(connection, t, raw)
-    found, notes = read_topics(Trial(tmp_path), [path], JOINTS_WANTED)
+    found, notes = read(Trial(tmp_path), [path], JOINTS_WANTED)
     assert len(found["/joint_states"].t_ns) == 19
     assert f"{path.name}: /joint_states: 1 of 20 messages cannot be deserialised; left out (repair)" in notes
     assert [m.position[0] for m in messages(found["/joint_states"])] == [i for i in range(20) if i != 3]
