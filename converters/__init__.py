@@ -24,7 +24,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from tactile_data.converters import barrett, exo, robotiq, taxel_csv
 from tactile_data.converters.trial import ConvertOptions, RowError, SynthSpec, Trial, Unclaimed
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.frames import DEFAULT_SIZE
 from tactile_data.phases import Signals
@@ -111,7 +111,7 @@ class TableSource(Protocol):
         """How surely a file is a set of this source (0 or ``False``: not at all)."""
         ...
 
-    def read_table(self, path: Path, options: ConvertOptions) -> tuple[Sequence[Episode | RowError], Sequence[str]]:
+    def read_table(self, path: Path, options: ConvertOptions) -> tuple[Sequence[Episode | RowError], Sequence[Note]]:
         """Reads the file: each row's episode (its streams attached, its ``inputs`` the row's
         hash) or the :class:`~tactile_data.converters.trial.RowError` of a row that cannot be
         one, in row order; and the file's report lines.

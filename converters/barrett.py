@@ -34,7 +34,7 @@ import pandas as pd
 from tactile_data.assessment import AssessmentParams, grasp_quality
 from tactile_data.converters.hands import HandRecording, HandSource, PadColumns, PadSeries, TableLayout, listing
 from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.ros.bags import TopicMessages
 
@@ -64,7 +64,7 @@ class Barrett(HandSource[AssessmentParams]):
     def setup(self, trial: Trial, options: ConvertOptions | None) -> AssessmentParams:
         return assessment_params(trial, options)
 
-    def bag_pads(self, rel: str, taxels: TopicMessages, setup: AssessmentParams) -> tuple[list[PadSeries], list[str]]:
+    def bag_pads(self, rel: str, taxels: TopicMessages, setup: AssessmentParams) -> tuple[list[PadSeries], list[Note]]:
         """The three fingers and, where recorded, the palm.
 
         Raises:
@@ -72,7 +72,7 @@ class Barrett(HandSource[AssessmentParams]):
         """
         pads = [PadSeries(name, ROWS, COLS, _cells(rel, name, taxels)) for name in FINGERS]
         if not any(g.message.palm.shape[1] for g in taxels.groups):
-            return pads, ["taxels: no palm cells recorded"]
+            return pads, [Note("taxels: no palm cells recorded")]
         return [*pads, PadSeries(PALM, ROWS, COLS, _cells(rel, PALM, taxels))], []
 
     def table_layout(self, rel: str, columns: Sequence[str], setup: AssessmentParams) -> TableLayout:
@@ -112,13 +112,14 @@ class Barrett(HandSource[AssessmentParams]):
         if (grasp := grasp_meta(trial)) is not None:
             episode.meta["grasp"] = grasp
         if q_final is None:
-            episode.report.append(f"assessment: no strain reading ({', '.join(STRAIN_JOINTS)} effort); no q")
+            episode.report.append(Note(f"assessment: no strain reading ({', '.join(STRAIN_JOINTS)} effort); no q",
+                                       "warning"))
             return
         verdict = "stable" if params.stable_grasp(q_closed, q_final) else "unstable"
         closed = "none (no closing found: q_final alone decides)" if q_closed is None else f"{q_closed:.3f}"
         given = "" if episode.label is None else f"; label {episode.label} as given"
-        episode.report.append(f"assessment: q_closed {closed}, q_final {q_final:.3f} (threshold {params.threshold}): "
-                              f"{verdict}{given}")
+        episode.report.append(Note(f"assessment: q_closed {closed}, q_final {q_final:.3f} (threshold "
+                                   f"{params.threshold}): {verdict}{given}"))
         episode.label = episode.label or verdict
 
 

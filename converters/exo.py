@@ -31,7 +31,7 @@ from tactile_data.converters.trial import (
 )
 from tactile_data.converters.video import VideoError, VideoInfo, iter_frames, probe, video_names
 from tactile_data.converters.witmotion import ImuError, ImuReport, parse_imu_bin, parse_imu_text, read_times_csv
-from tactile_data.episode import LOSS, REPAIR, Episode
+from tactile_data.episode import Episode, Note, NoteKind
 from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter, FrameRecord
 from tactile_data.frames import DEFAULT_SIZE, preprocess
@@ -90,7 +90,7 @@ def read_offset_times(trial: Trial) -> tuple[np.ndarray, np.ndarray] | None:
         raise TrialError(f"{trial.rel(path.name)}: {error}") from None
 
 
-def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | None, list[str]]:
+def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | None, list[Note]]:
     """Returns the IMU samples (or ``None``) and report lines.
 
     ``imu.bin`` wins over a text export beside it (which is reported as not read).
@@ -108,8 +108,8 @@ def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | No
     binary, text = trial.find("imu.bin"), trial.find_one(IMU_TEXT, "the IMU text export")
     source = binary or text
     if source is None:
-        return None, ["imu: absent"]
-    notes = [f"{text.name}: not read, imu.bin is the IMU recording {REPAIR}"] if binary and text else []
+        return None, [Note("imu: absent")]
+    notes = [Note(f"{text.name}: not read, imu.bin is the IMU recording", "warning")] if binary and text else []
     offset_times = read_offset_times(trial) if source is binary else None
     try:
         if source is binary:
@@ -122,26 +122,26 @@ def read_imu(trial: Trial, start_time_ns: int | None) -> tuple[pd.DataFrame | No
     except OSError as error:
         raise TrialError(f"{trial.rel(source.name)}: cannot be read ({error.strerror or error})") from None
     lost = report.bad_checksum + report.skipped_bytes + report.bad_rows > 0
-    line = f"{source.name}: {report.summary()}" + (f" {LOSS}" if lost else "")
-    if report.outlier_stamps and not lost:
-        line += f" {REPAIR}"
+    kind: NoteKind = "loss" if lost else "repair" if report.outlier_stamps else "info"
+    summary = Note(f"{source.name}: {report.summary()}", kind)
     if report.timing in ("chip time", "host time") and start_time_ns is None:
-        line += f"; {report.timing} stamps taken as UTC (no start_time_ns to place them on the host clock) {REPAIR}"
-    return df, [line, *backward_notes(source.name, report), *notes]
+        notes.append(Note(f"{source.name}: {report.timing} stamps taken as UTC (no start_time_ns to place them on the "
+                          "host clock)", "warning"))
+    return df, [summary, *backward_notes(source.name, report), *notes]
 
 
-def backward_notes(name: str, report: ImuReport) -> list[str]:
+def backward_notes(name: str, report: ImuReport) -> list[Note]:
     """The report line on IMU times that go backwards (none without)."""
     count = report.backward_stamps
     if not count:
         return []
     if report.kind == "bin":
-        return [f"{TIMES_CSV}: {count} rows' times go backwards (the first at offset {report.first_backward}); "
-                f"left out, the samples timed by the rows around them, in time order {REPAIR}"]
-    return [f"{name}: {count} readings' time stamps go backwards; readings sorted by time {REPAIR}"]
+        return [Note(f"{TIMES_CSV}: {count} rows' times go backwards (the first at offset {report.first_backward}); "
+                f"left out, the samples timed by the rows around them, in time order", "repair")]
+    return [Note(f"{name}: {count} readings' time stamps go backwards; readings sorted by time", "repair")]
 
 
-def read_displacement(trial: Trial) -> tuple[pd.DataFrame | None, list[str]]:
+def read_displacement(trial: Trial) -> tuple[pd.DataFrame | None, list[Note]]:
     """Returns the gripper opening in metres (or ``None``) and report lines.
 
     Raises:
@@ -149,10 +149,10 @@ def read_displacement(trial: Trial) -> tuple[pd.DataFrame | None, list[str]]:
     """
     path = trial.find("displacement.csv")
     if path is None:
-        return None, ["displacement: absent"]
+        return None, [Note("displacement: absent")]
     rel = trial.rel(path.name)
     raw = read_csv(path, rel)
-    empty = [f"{path.name}: holds no samples; treated as absent {LOSS}"]
+    empty = [Note(f"{path.name}: holds no samples; treated as absent", "loss")]
     if raw is None or raw.empty:
         return None, empty
     if "mm" not in raw:
@@ -167,17 +167,17 @@ def read_displacement(trial: Trial) -> tuple[pd.DataFrame | None, list[str]]:
     finite = np.isfinite(mm)
     if not finite.all():
         line = int(np.argmin(finite)) + 2
-        notes.append(f"{path.name}: {int((~finite).sum())} mm values are missing or not finite (the first on "
-                     f"line {line}); dropped {LOSS}")
+        notes.append(Note(f"{path.name}: {int((~finite).sum())} mm values are missing or not finite (the first on "
+                     f"line {line}); dropped", "loss"))
     keep = finite & ~outliers
     t, mm = t[keep], mm[keep]
     if not len(t):
         return None, [*notes, *empty]
-    notes.insert(0, f"{path.name}: {len(t)} samples")
+    notes.insert(0, Note(f"{path.name}: {len(t)} samples"))
     if np.any(np.diff(t) < 0):
         order = np.argsort(t, kind="stable")
         t, mm = t[order], mm[order]
-        notes.append(f"{path.name}: time stamps were not in order; sorted {REPAIR}")
+        notes.append(Note(f"{path.name}: time stamps were not in order; sorted", "repair"))
     return pd.DataFrame({"t_ns": t, "gripper_opening": mm / 1000.0}), notes
 
 
@@ -195,7 +195,7 @@ class FrameLog:
     t_ns: np.ndarray
     outlier: np.ndarray
     order: np.ndarray
-    notes: list[str]
+    notes: list[Note]
 
 
 def held_back(order: np.ndarray) -> int:
@@ -237,12 +237,12 @@ def read_frame_log(trial: Trial, stream: str) -> FrameLog | None:
         if depth > MAX_REORDER_FRAMES:
             raise TrialError(f"{rel}: the time of frame {first} goes backwards, and frames are too far out of "
                              f"time order to sort ({depth} held back, at most {MAX_REORDER_FRAMES})")
-        notes.append(f"{path.name}: {len(back)} frames' times go backwards (the first: frame {first}); frames "
-                     f"passed on in time order {REPAIR}")
+        notes.append(Note(f"{path.name}: {len(back)} frames' times go backwards (the first: frame {first}); frames "
+                     f"passed on in time order", "repair"))
     shared = order[1:][np.diff(t[order]) == 0]
     if len(shared):
-        notes.append(f"{path.name}: {len(shared)} frames share the time of another (the first: frame "
-                     f"{int(shared.min())}); kept in frame order {REPAIR}")
+        notes.append(Note(f"{path.name}: {len(shared)} frames share the time of another (the first: frame "
+                     f"{int(shared.min())}); kept in frame order", "repair"))
     return FrameLog(t, outlier, order, notes)
 
 
@@ -314,7 +314,7 @@ class Camera:
                     t = int(log.t_ns[i]) if log is not None else start_ns + round(i * 1e9 / self.fps)
                     yield FrameRecord(self.stream, i, t, frame[0], frame[1])
 
-    def check(self) -> list[str]:
+    def check(self) -> list[Note]:
         """Compares decoded frames with the frame log and container; returns report lines.
 
         Raises:
@@ -324,12 +324,12 @@ class Camera:
         decoded = self.decoded + self.untimed + self.dropped
         if decoded == 0:
             raise TrialError(f"{self.rel}: no frame decodes")
-        notes = [f"{self.stream}: {self.decoded} frames, {self.info.width}x{self.info.height} {self.info.codec}",
+        notes = [Note(f"{self.stream}: {self.decoded} frames, {self.info.width}x{self.info.height} {self.info.codec}"),
                  *(self.log.notes if self.log is not None else [])]
         if self.log is None and self.info.fps <= 0:
-            notes.append(f"{self.name}: the container gives no frame rate; assumed {DEFAULT_FPS} fps {REPAIR}")
+            notes.append(Note(f"{self.name}: the container gives no frame rate; assumed {DEFAULT_FPS} fps", "repair"))
         if self.corrupt:
-            notes.append(f"{self.name}: {self.corrupt} frames failed to decode and were dropped {LOSS}")
+            notes.append(Note(f"{self.name}: {self.corrupt} frames failed to decode and were dropped", "loss"))
         expected = {"frame log": None if self.log is None else len(self.log.t_ns), "container": self.info.frame_count}
         for what, count in expected.items():
             if count is None or count == decoded:
@@ -337,8 +337,8 @@ class Camera:
             problem = f"decodes {decoded} frames but its {what} lists {count}"
             if not self.trial.interrupted:
                 raise TrialError(f"{self.rel}: {problem}")
-            notes.append(f"{self.name}: {problem}; trial marked interrupted, kept the {self.decoded} frames "
-                         f"that decode and are timed {REPAIR}")
+            notes.append(Note(f"{self.name}: {problem}; trial marked interrupted, kept the {self.decoded} frames "
+                         f"that decode and are timed", "repair"))
         return notes
 
 
@@ -372,12 +372,12 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
     start_ns = trial.start_time_ns if trial.start_time_ns is not None else min(logged, default=None)
     imu, imu_notes = read_imu(trial, start_ns)
     displacement, report = read_displacement(trial)
-    report = [*imu_notes, *report] + (["tactip_1: absent"] if len(cameras) == 1 else [])
+    report = [*imu_notes, *report] + ([Note("tactip_1: absent")] if len(cameras) == 1 else [])
     if start_ns is None:
         others = [int(df["t_ns"].iloc[0]) for df in (imu, displacement) if df is not None and len(df)]
         start_ns = min(others, default=0)
         origin = "the first IMU or displacement sample" if others else "0 (no stream has a time)"
-        report.append(f"frames: no frame log and no start_time_ns; frame times start at {origin} {REPAIR}")
+        report.append(Note(f"frames: no frame log and no start_time_ns; frame times start at {origin}", "repair"))
 
     for stream, df in (("imu", imu), ("displacement", displacement)):
         if df is not None and len(df):

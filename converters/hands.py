@@ -29,7 +29,7 @@ from tactile_data.converters.trial import (
     set_phases,
     time_outliers,
 )
-from tactile_data.episode import REPAIR, Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.frames import DEFAULT_SIZE
@@ -71,7 +71,7 @@ class HandRecording(NamedTuple):
     t_ns: np.ndarray
     pads: list[PadSeries]
     joints: pd.DataFrame
-    notes: list[str]
+    notes: list[Note]
     frame_id: str | None = None  # the taxel messages' header.frame_id in a bag (kept in the episode)
 
 
@@ -128,7 +128,7 @@ class HandSource(ABC, Generic[Setup]):
         """
 
     @abstractmethod
-    def bag_pads(self, rel: str, taxels: TopicMessages, setup: Setup) -> tuple[list[PadSeries], list[str]]:
+    def bag_pads(self, rel: str, taxels: TopicMessages, setup: Setup) -> tuple[list[PadSeries], list[Note]]:
         """The pads of the taxel messages of a bag (``rel`` names it), and report lines.
 
         Raises:
@@ -216,7 +216,7 @@ class HandSource(ABC, Generic[Setup]):
         if len(recording.joints):
             writer.add_stream("joints", recording.joints)
         else:
-            report.append("joints: absent")
+            report.append(Note("joints: absent"))
         signals = recording_signals(writer, recording, self.flexion, self.load)
         episode = Episode(episode_id=trial.episode_id, source=self.SOURCE, object=trial.object, label=trial.label,
                           meta={**trial.meta, "closed_ns": closed_at(signals)}, report=report)
@@ -285,7 +285,7 @@ class HandSource(ABC, Generic[Setup]):
         for joint, column in layout.efforts.items():
             joints[joint] = (joints[joint][0] if joint in joints else absent, by_column[column])
         if not positions:
-            notes.append(f"{self.CSV_NAME}: no pos_ columns; phases from the taxels alone")
+            notes.append(Note(f"{self.CSV_NAME}: no pos_ columns; phases from the taxels alone"))
         return HandRecording(t, pads, joint_rows(t, joints), notes)
 
 
@@ -337,12 +337,12 @@ def _bag_types(paths: Sequence[Path], rel: str) -> dict[str, str]:
     return dict(_SEEN_TYPES[key])
 
 
-def ignored_bag_note(trial: Trial, csv_name: str) -> list[str]:
+def ignored_bag_note(trial: Trial, csv_name: str) -> list[Note]:
     """A report line when a trial holds both its CSV (which is read) and a bag (which is not)."""
     bag = find_bag(trial.path) if (trial.path / csv_name).is_file() else []
     if not bag:
         return []
-    return [f"{', '.join(p.name for p in bag)}: not read, {csv_name} is (both are in the trial) {REPAIR}"]
+    return [Note(f"{', '.join(p.name for p in bag)}: not read, {csv_name} is (both are in the trial)", "warning")]
 
 
 def listing(names: Sequence[str]) -> str:
@@ -366,17 +366,17 @@ def numeric_columns(raw: pd.DataFrame, columns: Sequence[str], rel: str) -> np.n
     return values
 
 
-def time_order(t_ns: np.ndarray, values: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
+def time_order(t_ns: np.ndarray, values: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, list[Note]]:
     """Returns the samples of a CSV table (times, rows of values) in time order, those whose
     stamp jumps far from both neighbours in file order dropped, and report lines."""
     outliers, dropped = time_outliers(t_ns, name)
     if outliers.any():
         t_ns, values = t_ns[~outliers], values[~outliers]
-    notes = [f"{name}: {len(t_ns)} samples", *dropped]
+    notes = [Note(f"{name}: {len(t_ns)} samples"), *dropped]
     if np.any(np.diff(t_ns) < 0):
         order = np.argsort(t_ns, kind="stable")
         t_ns, values = t_ns[order], values[order]
-        notes.append(f"{name}: time stamps were not in order; sorted {REPAIR}")
+        notes.append(Note(f"{name}: time stamps were not in order; sorted", "repair"))
     return t_ns, values, notes
 
 

@@ -34,7 +34,7 @@ from tactile_data.converters.hands import (
     listing,
 )
 from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.ros.bags import TopicMessages
 
@@ -132,7 +132,7 @@ class Robotiq(HandSource[list[Pad]]):
     def setup(self, trial: Trial, options: ConvertOptions | None) -> list[Pad]:
         return read_pads(trial)
 
-    def bag_pads(self, rel: str, taxels: TopicMessages, setup: list[Pad]) -> tuple[list[PadSeries], list[str]]:
+    def bag_pads(self, rel: str, taxels: TopicMessages, setup: list[Pad]) -> tuple[list[PadSeries], list[Note]]:
         """The pads of pads.json, matched by name.
 
         Raises:

@@ -25,7 +25,7 @@ import pandas as pd
 
 from tactile_data.converters.trial import ConvertOptions
 from tactile_data.converters.trial import RowError as FailedRow
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 
 __all__ = ["SOURCE", "RowError", "TableError", "detect_file", "read_table"]
@@ -64,7 +64,7 @@ class RowError(TableError, FailedRow):
     """One row of a table cannot become an episode (the others still do)."""
 
 
-def read_table(path: Path, options: ConvertOptions) -> tuple[list[Episode | RowError], list[str]]:
+def read_table(path: Path, options: ConvertOptions) -> tuple[list[Episode | RowError], list[Note]]:
     """Reads a tabular grasp set: one episode per data row.
 
     Args:
@@ -126,7 +126,7 @@ def read_table(path: Path, options: ConvertOptions) -> tuple[list[Episode | RowE
             inputs={f"{name}#{i:0{ID_DIGITS}d}": hashes[i]},
             sources={"taxels": partial(_snapshot, values, i)},
         ))
-    return episodes, [_summary(name, n, pads, labels if options.label_column is not None else None)]
+    return episodes, [Note(_summary(name, n, pads, labels if options.label_column is not None else None))]
 
 
 def pad_columns(name: str, pad: str, prefix: str, columns: list[str]) -> list[str]:

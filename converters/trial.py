@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.episode import LABELS, PHASES, REPAIR, Episode
+from tactile_data.episode import LABELS, PHASES, Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.phases import Signals, resolve_phases
 from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
@@ -320,11 +320,11 @@ class Trial:
         """The label from trial.json, else labels.csv; ``None`` if neither gives one."""
         return self.meta.get("label") or self.session_entry.get("label") or None
 
-    def conflicts(self) -> list[str]:
+    def conflicts(self) -> list[Note]:
         """Report lines where trial.json and labels.csv give the same field different values
         (trial.json's is kept)."""
-        return [f"trial.json {key} {self.meta[key]!r}, labels.csv row {self.session_entry[key]!r}: trial.json's kept "
-                f"{REPAIR}" for key in ("object", "label")
+        return [Note(f"trial.json {key} {self.meta[key]!r}, labels.csv row {self.session_entry[key]!r}: trial.json's "
+                     "kept", "warning") for key in ("object", "label")
                 if self.meta.get(key) and self.session_entry.get(key)
                 and str(self.meta[key]) != self.session_entry[key]]
 
@@ -398,7 +398,7 @@ def apply_phases(episode: Episode, manual: Mapping[str, tuple[int, int]] | None,
         ValueError: The manual phases overlap, are reversed or leave the recording.
     """
     episode.phases, episode.phases_method, notes = resolve_phases(manual, signals.started_at(start_time_ns))
-    episode.report = [line for line in episode.report if not line.startswith("phases:")] + notes
+    episode.report = [note for note in episode.report if not note.text.startswith("phases:")] + notes
 
 
 def set_phases(episode: Episode, trial: Trial, signals: Signals) -> None:
@@ -479,15 +479,15 @@ def read_times(df: pd.DataFrame, rel: str) -> np.ndarray:
     return ns.astype(np.int64)
 
 
-def time_outliers(t_ns: np.ndarray, name: str) -> tuple[np.ndarray, list[str]]:
+def time_outliers(t_ns: np.ndarray, name: str) -> tuple[np.ndarray, list[Note]]:
     """Returns the mask of a CSV table's stamps (in file order) that jump far from both neighbours,
     and the report line on dropping them (none without)."""
     outliers = jump_outliers(t_ns)
     if not outliers.any():
         return outliers, []
     line = int(np.argmax(outliers)) + 2  # 1-based, after the header
-    return outliers, [f"{name}: {int(outliers.sum())} time stamps more than {MAX_JUMP_NS / 1e9:g} s from both "
-                      f"neighbours (the first on line {line}); dropped {REPAIR}"]
+    return outliers, [Note(f"{name}: {int(outliers.sum())} time stamps more than {MAX_JUMP_NS / 1e9:g} s from both "
+                      f"neighbours (the first on line {line}); dropped", "repair")]
 
 
 def hash_inputs(paths: list[Path], root: Path) -> dict[str, str]:

@@ -12,6 +12,7 @@ from tactile_data.converters import SOURCES
 from tactile_data.converters.trial import MAX_META_BYTES, apply_phases, check_file, parse_phases
 from tactile_data.episode import PHASES, Episode
 from tactile_data.errors import TrialError
+from tactile_data.formats.episode_record import report_values
 from tactile_data.formats.mcap_episode import read_mcap_episode, rewrite_mcap_episode
 from tactile_data.formats.parquet_dataset import EPISODES_FILE, open_dataset, read_episode_rows, write_episodes_table
 from tactile_data.locate import Located
@@ -181,7 +182,8 @@ def _annotate(located: Located, manual: dict[str, dict[str, tuple[int, int]]] | 
 
 
 def _phase_columns(episode: Episode) -> dict[str, object]:
-    columns: dict[str, object] = {"phases_method": episode.phases_method, "report_json": json.dumps(episode.report)}
+    columns: dict[str, object] = {"phases_method": episode.phases_method,
+                                  "report_json": json.dumps(report_values(episode.report))}
     for phase in PHASES:
         start, end = episode.phases.get(phase, (None, None))
         columns[f"{phase}_start_ns"], columns[f"{phase}_end_ns"] = start, end

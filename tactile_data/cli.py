@@ -95,7 +95,6 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from tactile_data.assessment import AssessmentParams
     from tactile_data.convert import InputError, convert
     from tactile_data.converters.trial import ConvertOptions
-    from tactile_data.episode import ATTENTION
     from tactile_data.formats.episode_writer import FORMATS
     from tactile_data.lock import OutputError
 
@@ -125,7 +124,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
         _warn(note)
     for result in summary.results:
         for line in result.report:
-            if line.endswith(ATTENTION):
+            if line.needs_attention:
                 _warn(f"{result.episode_id}/{line}")
     for result in summary.failed:
         _error(result.error or result.episode_id)

@@ -41,7 +41,7 @@ from tactile_data.converters.trial import (
     read_labels_csv,
 )
 from tactile_data.discover import InputError, find_trials, input_files
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.formats.episode_record import content_hash
 from tactile_data.formats.episode_writer import FORMATS, EpisodeWriter, fill_writer, mcap_path_of
@@ -89,7 +89,7 @@ class TrialResult:
     episode_id: str
     status: str
     error: str | None = None
-    report: list[str] = field(default_factory=list)
+    report: list[Note] = field(default_factory=list)
     traceback: str | None = None
     kept_previous: bool = False  # failed, and its episode from an earlier run is still there
 

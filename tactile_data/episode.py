@@ -5,7 +5,7 @@ from __future__ import annotations
 import builtins
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 import pandas as pd
@@ -13,13 +13,56 @@ import pandas as pd
 from tactile_data.opencv import cv2
 from tactile_data.streams import is_frame_stream
 
-__all__ = ["ATTENTION", "LABELS", "LOSS", "PHASES", "REPAIR", "Episode", "Frame", "is_frame_stream"]
+__all__ = ["LABELS", "PHASES", "Episode", "Frame", "Note", "NoteKind", "is_frame_stream"]
 
 PHASES = ("approach", "grasp", "lift")
 LABELS = ("stable", "unstable")
-# Report lines end with one of these when data was repaired or lost (the CLI warns about them).
-REPAIR, LOSS = "(repair)", "(loss)"
-ATTENTION = (REPAIR, LOSS)
+NoteKind = Literal["info", "warning", "repair", "loss"]
+NOTE_KINDS: tuple[NoteKind, ...] = get_args(NoteKind)
+
+
+@dataclass(frozen=True)
+class Note:
+    """One line of an episode's report: what conversion noticed, and of which kind.
+
+    Attributes:
+        text: The line, naming the file or stream.
+        kind: ``info`` (counts, what was found), ``warning`` (something to check, the data are
+            as recorded), ``repair`` (the data were mended: sorted, re-timed, glitches dropped) or
+            ``loss`` (samples or frames that could not be kept). The CLI warns about all but ``info``.
+    """
+
+    text: str
+    kind: NoteKind = "info"
+
+    def __post_init__(self) -> None:
+        if self.kind not in NOTE_KINDS:
+            raise ValueError(f"note kind must be one of {', '.join(NOTE_KINDS)}, not {self.kind!r}")
+
+    def __str__(self) -> str:
+        return self.text if self.kind == "info" else f"{self.text} ({self.kind})"
+
+    @property
+    def needs_attention(self) -> bool:
+        """Whether the note says more than what was found (the CLI warns about it)."""
+        return self.kind != "info"
+
+    def to_json(self) -> dict[str, str]:
+        """The note as stored in an episode's files: ``{"kind": ..., "text": ...}``."""
+        return {"kind": self.kind, "text": self.text}
+
+    @classmethod
+    def from_json(cls, value: Any) -> Note:
+        """A note as stored; a bare string (episodes written before notes had kinds) is an info note.
+
+        Raises:
+            ValueError: Neither a ``{"kind", "text"}`` object of a known kind nor a string.
+        """
+        if isinstance(value, str):
+            return cls(value)
+        if isinstance(value, dict) and isinstance(value.get("text"), str):
+            return cls(value["text"], value.get("kind", "info"))
+        raise ValueError(f"not a report note: {value!r}")
 
 
 class Frame:
@@ -77,7 +120,7 @@ class Episode:
         phases: ``"approach" | "grasp" | "lift"`` -> ``(start_ns, end_ns)``, absolute times.
         phases_method: ``"manual"`` or ``"auto"`` (``None`` without phases).
         inputs: Input file name -> SHA-256, as converted.
-        report: Repairs and problems noticed while converting, one line each.
+        report: What conversion noticed (:class:`Note`), in order.
     """
 
     episode_id: str
@@ -88,7 +131,7 @@ class Episode:
     phases: dict[str, tuple[int, int]] = field(default_factory=dict)
     phases_method: str | None = None
     inputs: dict[str, str] = field(default_factory=dict)
-    report: list[str] = field(default_factory=list)
+    report: list[Note] = field(default_factory=list)
     converter_version: str = ""
     sources: Mapping[str, StreamSource] = field(default_factory=dict, repr=False)
 

@@ -24,7 +24,7 @@ from itertools import groupby
 import numpy as np
 import pandas as pd
 
-from tactile_data.episode import PHASES, REPAIR
+from tactile_data.episode import PHASES, Note
 from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 from tactile_data.units import STANDARD_GRAVITY
 
@@ -88,12 +88,12 @@ class Signals:
         return replace(self, start_ns=start_time_ns)
 
 
-def _repair(signal: str, count: int, what: str) -> list[str]:
+def _repair(signal: str, count: int, what: str) -> list[Note]:
     """A repair note on a segmentation signal, none when ``count`` is 0."""
-    return [f"phases: {SIGNAL_NAMES[signal]}: {count} {what} {REPAIR}"] if count else []
+    return [Note(f"phases: {SIGNAL_NAMES[signal]}: {count} {what}", "repair")] if count else []
 
 
-def _stamp_order(signal: str, t: np.ndarray, max_jump_ns: int) -> tuple[np.ndarray, list[str]]:
+def _stamp_order(signal: str, t: np.ndarray, max_jump_ns: int) -> tuple[np.ndarray, list[Note]]:
     """Indices of the samples to keep, in time order: stamps far from both neighbours dropped
     (in recording order, where a late stamp is still among its neighbours), then sorted."""
     keep = np.flatnonzero(~jump_outliers(t, max_jump_ns))
@@ -101,18 +101,18 @@ def _stamp_order(signal: str, t: np.ndarray, max_jump_ns: int) -> tuple[np.ndarr
                                                  "neighbours dropped")
     if np.any(np.diff(t[keep]) < 0):
         keep = keep[np.argsort(t[keep], kind="stable")]
-        notes.append(f"phases: {SIGNAL_NAMES[signal]}: time stamps were not in order; sorted {REPAIR}")
+        notes.append(Note(f"phases: {SIGNAL_NAMES[signal]}: time stamps were not in order; sorted", "repair"))
     return keep, notes
 
 
-def _merged_note(signal: str, counts: np.ndarray) -> list[str]:
+def _merged_note(signal: str, counts: np.ndarray) -> list[Note]:
     """The repair note on merging samples that share a stamp (``counts``: samples per stamp)."""
     repeated = counts[counts > 1]
     what = f"repeated time stamp(s) ({int(repeated.sum())} samples) merged into their mean"
     return _repair(signal, len(repeated), what)
 
 
-def _clean_series(signal: str, series: Series, max_jump_ns: int) -> tuple[Series, list[str]]:
+def _clean_series(signal: str, series: Series, max_jump_ns: int) -> tuple[Series, list[Note]]:
     """A (t_ns, value) signal without non-finite values, stamp outliers or repeated stamps (their
     samples' mean), sorted."""
     t, x = np.asarray(series[0], np.int64), np.asarray(series[1], float)
@@ -126,7 +126,7 @@ def _clean_series(signal: str, series: Series, max_jump_ns: int) -> tuple[Series
     return (stamps, x), notes + stamp_notes + _merged_note(signal, counts)
 
 
-def _clean_imu(imu: pd.DataFrame, max_jump_ns: int) -> tuple[pd.DataFrame, list[str]]:
+def _clean_imu(imu: pd.DataFrame, max_jump_ns: int) -> tuple[pd.DataFrame, list[Note]]:
     """The imu table without infinite values (absent, NaN, as lost packets are), stamp outliers or
     repeated stamps (one row of their columns' means), sorted."""
     values = imu.select_dtypes(np.floating)
@@ -142,7 +142,7 @@ def _clean_imu(imu: pd.DataFrame, max_jump_ns: int) -> tuple[pd.DataFrame, list[
     return imu, notes + stamp_notes + _merged_note("imu", counts)
 
 
-def clean_signals(signals: Signals, max_jump_ns: int = MAX_JUMP_NS) -> tuple[Signals, list[str]]:
+def clean_signals(signals: Signals, max_jump_ns: int = MAX_JUMP_NS) -> tuple[Signals, list[Note]]:
     """Returns the signals ready for segmentation, and a repair note per change.
 
     Per signal, in this order: non-finite values dropped (the imu's infinite ones become absent,
@@ -150,7 +150,7 @@ def clean_signals(signals: Signals, max_jump_ns: int = MAX_JUMP_NS) -> tuple[Sig
     :func:`tactile_data.stamps.jump_outliers`); samples sorted by time; samples sharing one stamp
     merged into their mean. Notes read ``phases: <signal>: <count> <what> (repair)``.
     """
-    notes: list[str] = []
+    notes: list[Note] = []
 
     def cleaned(name: str, series: Series | None) -> Series | None:
         if series is None:
@@ -348,25 +348,25 @@ def _lift(signals: Signals, stopped: int) -> tuple[int, str | None]:
             f"lift onset = closing stopped + {SETTLE_S} s")
 
 
-def _segment(signals: Signals) -> tuple[dict[str, Bounds], list[str]]:
+def _segment(signals: Signals) -> tuple[dict[str, Bounds], list[Note]]:
     """:func:`segment_phases` of clean signals."""
-    notes: list[str] = []
+    notes: list[Note] = []
     grasp = closing(signals.aperture) if signals.aperture is not None else None
     if grasp is None and signals.contact is not None:
         grasp = contact(signals.contact)
         if grasp is not None:
-            notes.append("phases: no closing in the aperture (displacement or joints); "
-                         "grasp onset from tactile contact")
+            notes.append(Note("phases: no closing in the aperture (displacement or joints); grasp onset from tactile "
+                              "contact"))
     if grasp is None:
-        return {}, ["phases: neither the aperture nor the tactile signal shows the grasp; no phases"]
+        return {}, [Note("phases: neither the aperture nor the tactile signal shows the grasp; no phases", "warning")]
     onset, stopped = grasp
     lift, how = _lift(signals, stopped)
-    notes += [how] if how else []
+    notes += [Note(how)] if how else []
     bounds = [signals.start_ns, onset, max(onset, lift), signals.end_ns]
     return {p: (bounds[i], bounds[i + 1]) for i, p in enumerate(PHASES)}, notes
 
 
-def segment_phases(signals: Signals, max_jump_ns: int = MAX_JUMP_NS) -> tuple[dict[str, Bounds], list[str]]:
+def segment_phases(signals: Signals, max_jump_ns: int = MAX_JUMP_NS) -> tuple[dict[str, Bounds], list[Note]]:
     """Returns the phases (empty when they cannot be found) and notes: the repairs of
     :func:`clean_signals` first, then how the phases were found."""
     clean, notes = clean_signals(signals, max_jump_ns)
@@ -407,24 +407,24 @@ def _room(run: tuple[str, ...], manual: Mapping[str, Bounds], start_ns: int, end
             manual[PHASES[after]][0] if after < len(PHASES) else end_ns)
 
 
-def _fill(run: tuple[str, ...], room: Bounds, auto: Mapping[str, Bounds]) -> tuple[dict[str, Bounds], list[str]]:
+def _fill(run: tuple[str, ...], room: Bounds, auto: Mapping[str, Bounds]) -> tuple[dict[str, Bounds], list[Note]]:
     """Phases ``run`` filling ``room``, split at the automatic onsets clamped into it."""
     if len(run) > 1 and not auto:
-        return {}, [f"phases: {' and '.join(run)} not filled: no automatic phases to split them"]
-    notes: list[str] = []
+        return {}, [Note(f"phases: {' and '.join(run)} not filled: no automatic phases to split them", "warning")]
+    notes: list[Note] = []
     bounds = [room[0]]
     for phase in run[1:]:
         onset = min(max(auto[phase][0], bounds[-1]), room[1])
         if onset != auto[phase][0]:
-            notes.append(f"phases: the automatic {phase} onset {auto[phase][0]} lies outside [{room[0]}, {room[1]}], "
-                         f"left by the manual phases; moved to {onset}")
+            notes.append(Note(f"phases: the automatic {phase} onset {auto[phase][0]} lies outside [{room[0]}, "
+                              f"{room[1]}], left by the manual phases; moved to {onset}"))
         bounds.append(onset)
     bounds.append(room[1])
     return {p: (bounds[i], bounds[i + 1]) for i, p in enumerate(run)}, notes
 
 
 def resolve_phases(manual: Mapping[str, Bounds] | None, signals: Signals, max_jump_ns: int = MAX_JUMP_NS
-                   ) -> tuple[dict[str, Bounds], str | None, list[str]]:
+                   ) -> tuple[dict[str, Bounds], str | None, list[Note]]:
     """Returns an episode's (phases, method, notes): manual phases win, segmentation fills the rest.
 
     Any subset of the phases may be given manually; each is kept exactly. Each run of missing
@@ -455,6 +455,6 @@ def resolve_phases(manual: Mapping[str, Bounds] | None, signals: Signals, max_ju
         phases.update(filled)
         notes += lines
     if automatic := [p for p in PHASES if p in phases and p not in manual]:
-        notes.append(f"phases: {', '.join(p for p in PHASES if p in manual)} manual; {', '.join(automatic)} "
-                     "filled automatically")
+        notes.append(Note(f"phases: {', '.join(p for p in PHASES if p in manual)} manual; {', '.join(automatic)} "
+                          "filled automatically"))
     return {p: phases[p] for p in PHASES if p in phases}, "manual", notes

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from tactile_data.episode import Episode, Frame
+from tactile_data.episode import Episode, Frame, Note
 from tactile_data.opencv import cv2
 
 os.environ.setdefault("RERUN", "off")
@@ -32,6 +33,11 @@ def real_folder(name: str) -> Path:
     if not folder.is_dir():
         pytest.skip(f"real recordings not available: {folder} is absent")
     return folder
+
+
+def lines(report: Iterable[Note]) -> list[str]:
+    """A report as the CLI prints it: each note's text, with its kind unless it is info."""
+    return [str(note) for note in report]
 
 
 def imu_frame(n: int = 50, rate_hz: float = 100.0, seed: int = 0) -> pd.DataFrame:
@@ -74,7 +80,7 @@ def episode() -> Episode:
                 "lift": (T0 + 300_000_000, T0 + 490_000_000)},
         phases_method="manual",
         inputs={"tactip_0.avi": "ab" * 32, "imu.bin": "cd" * 32},
-        report=["imu.bin: 50 packets"],
+        report=[Note("imu.bin: 50 packets"), Note("imu.bin: 2 samples sorted", "repair")],
         converter_version="0.1.0",
         sources={"tactip_0": jpeg_frames(12), "tactip_1": jpeg_frames(6, 5_000_000), "imu": imu_frame(),
                  "displacement": displacement},

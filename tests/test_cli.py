@@ -16,7 +16,7 @@ import pytest
 import tactile_data as td
 from tactile_data.cli import build_parser, main
 from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, read_csv, read_times, set_phases
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.phases import Signals
@@ -71,7 +71,7 @@ def test_label_conflicts_and_stray_label_rows_are_warned_about(out, tmp_path, ca
     assert main(["convert", str(raw), str(tmp_path / "out"), "--quiet"]) == 0
     err = capsys.readouterr().err.splitlines()
     assert err[0] == "warning: raw/labels.csv: rows for trials that are not in the session: trial_099 (not read)"
-    assert f"warning: {trial}/trial.json label {label!r}, labels.csv row {other!r}: trial.json's kept (repair)" in err
+    assert f"warning: {trial}/trial.json label {label!r}, labels.csv row {other!r}: trial.json's kept (warning)" in err
 
 
 def test_info_lists_streams_labels_and_phases(out, capsys):
@@ -327,7 +327,7 @@ class Gauge:
         writer.add_stream("taxels", pd.DataFrame({"t_ns": t_ns, "pad": "gauge", "rows": np.int16(1),
                                                   "cols": np.int16(1), "values": cells}))
         episode = Episode(episode_id=trial.episode_id, source=self.SOURCE, object=trial.object, label=trial.label,
-                          meta=dict(trial.meta), report=[f"gauge.csv: {len(t_ns)} samples"])
+                          meta=dict(trial.meta), report=[Note(f"gauge.csv: {len(t_ns)} samples")])
         set_phases(episode, trial, Signals(int(t_ns[0]), int(t_ns[-1]), contact=(t_ns, force)))
         return episode
 

@@ -17,7 +17,7 @@ import pytest
 
 import tactile_data as td
 import tactile_data.convert as convert_module
-from conftest import real_folder
+from conftest import lines, real_folder
 from tactile_data.convert import InputError, convert
 from tactile_data.locate import locate
 from tactile_data.synth.exo import synth_exo_session
@@ -156,7 +156,7 @@ def test_an_interrupted_trial_keeps_the_frames_that_decode(raw, tmp_path):
     assert not summary.failed
     episode = td.open_dataset(tmp_path / "out").episode("trial_002")
     assert len(episode.stream("tactip_0")) == 90
-    assert any("frame log lists 92" in line and line.endswith("(repair)") for line in episode.report)
+    assert any("frame log lists 92" in line and line.endswith("(repair)") for line in lines(episode.report))
 
 
 @pytest.mark.parametrize(
@@ -238,11 +238,11 @@ def test_labels_csv_fills_in_and_trial_json_wins_and_changes_are_seen(raw, tmp_p
     episodes = td.open_dataset(out).episodes.set_index("episode_id")["label"]
     assert episodes["trial_000"] == flipped[truth["trial_000"]]  # from labels.csv
     assert episodes["trial_001"] == truth["trial_001"]  # trial.json wins, and says so
-    report = next(r.report for r in summary.results if r.episode_id == "trial_001")
+    report = lines(next(r.report for r in summary.results if r.episode_id == "trial_001"))
     assert (f"trial.json label {truth['trial_001']!r}, labels.csv row {flipped[truth['trial_001']]!r}: trial.json's "
-            "kept (repair)") in report
-    assert not any("labels.csv row" in line for line in next(r.report for r in summary.results
-                                                              if r.episode_id == "trial_000"))
+            "kept (warning)") in report
+    assert not any("labels.csv row" in line for line in lines(next(r.report for r in summary.results
+                                                                    if r.episode_id == "trial_000")))
     labels.loc[labels["trial"] == "trial_000", "label"] = truth["trial_000"]
     labels.to_csv(raw / "labels.csv", index=False)
     summary = convert(raw, out)
@@ -311,7 +311,7 @@ def test_empty_displacement_is_absent_and_reported(raw, tmp_path):
     convert(raw / "trial_000", tmp_path / "out")
     episode = td.open_dataset(tmp_path / "out").episode("trial_000")
     assert "displacement" not in episode.streams
-    assert "displacement.csv: holds no samples; treated as absent (loss)" in episode.report
+    assert "displacement.csv: holds no samples; treated as absent (loss)" in lines(episode.report)
 
 
 def test_mkv_video_and_seconds_columns(raw, tmp_path):

@@ -359,4 +359,5 @@ def test_a_glitch_of_several_stamps_in_a_row_is_dropped(raw, tmp_path):
     summary = convert(raw / "trial_000", tmp_path / "out")
     assert not summary.failed
     assert td.open_dataset(tmp_path / "out").episodes["duration_s"].iloc[0] < 10
-    assert any("3 " in line and "(repair)" in line for line in summary.results[0].report), summary.results[0].report
+    report = [str(note) for note in summary.results[0].report]
+    assert any("3 " in line and "(repair)" in line for line in report), report

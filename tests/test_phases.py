@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tactile_data.episode import PHASES, REPAIR
+from tactile_data.episode import PHASES, Note
 from tactile_data.phases import (
     HOLD_REST_NS,
     SETTLE_S,
@@ -71,7 +71,7 @@ def test_without_imu_the_lift_is_closing_stop_plus_settle():
     phases, notes = segment_phases(Signals(T0, T0 + 6 * 10**9, displacement, None))
     _, stop = closing(displacement)
     assert phases["lift"][0] == stop + int(SETTLE_S * 1e9)
-    assert any("no lift in the IMU" in n for n in notes)
+    assert any("no lift in the IMU" in n.text for n in notes)
 
 
 def test_without_displacement_the_grasp_starts_at_tactile_contact():
@@ -81,7 +81,7 @@ def test_without_displacement_the_grasp_starts_at_tactile_contact():
     phases, notes = segment_phases(Signals(T0, int(t[-1]), None, imu, (t, change)))
     assert abs(phases["grasp"][0] - (T0 + 2.0e9)) < 100e6
     assert abs(phases["lift"][0] - (T0 + 3.5e9)) < 67e6
-    assert any("tactile contact" in n for n in notes)
+    assert any("tactile contact" in n.text for n in notes)
 
 
 def test_no_closing_no_phases():
@@ -126,10 +126,11 @@ def test_without_imu_the_finger_load_gives_the_lift():
     t, load = finger_load(2.6, 0.2)
     phases, notes = segment_phases(Signals(T0, T0 + 6 * 10**9, displacement, None, None, (t, load)))
     assert abs(phases["lift"][0] - (T0 + 2.6e9)) < 40e6
-    assert notes == ["phases: no IMU; lift onset from the finger load (strain gauges)"]
+    assert notes == [Note("phases: no IMU; lift onset from the finger load (strain gauges)")]
     phases, notes = segment_phases(Signals(T0, T0 + 6 * 10**9, displacement, None, None, finger_load(None, 0.0)))
     assert phases["lift"][0] == closing(displacement)[1] + int(SETTLE_S * 1e9)
-    assert notes == [f"phases: no lift in the IMU or the finger load; lift onset = closing stopped + {SETTLE_S} s"]
+    assert notes == [Note(f"phases: no lift in the IMU or the finger load; lift onset = closing stopped + {SETTLE_S} "
+                          "s")]
 
 
 def test_a_small_closing_is_found_at_its_onset():
@@ -173,7 +174,7 @@ def test_a_repeated_stamp_is_merged(at_s):
     k = int(at_s * RATE)
     phases, notes = segment_phases(Signals(*SPAN, (np.insert(t, k, t[k]), np.insert(x, k, x[k] + 2e-4)), imu))
     assert_close(phases, clean_phases())
-    assert notes == [f"{APERTURE}: 1 repeated time stamp(s) (2 samples) merged into their mean {REPAIR}"]
+    assert notes == [Note(f"{APERTURE}: 1 repeated time stamp(s) (2 samples) merged into their mean", "repair")]
 
 
 @pytest.mark.filterwarnings("error")
@@ -185,7 +186,7 @@ def test_a_non_finite_value_is_dropped(value, at_s):
     x[int(at_s * RATE)] = value
     phases, notes = segment_phases(Signals(*SPAN, (t, x), imu))
     assert_close(phases, clean_phases())
-    assert notes == [f"{APERTURE}: 1 non-finite value(s) dropped {REPAIR}"]
+    assert notes == [Note(f"{APERTURE}: 1 non-finite value(s) dropped", "repair")]
 
 
 def test_a_stamp_far_from_both_neighbours_is_dropped_and_the_limit_is_configurable():
@@ -193,9 +194,9 @@ def test_a_stamp_far_from_both_neighbours_is_dropped_and_the_limit_is_configurab
     t[250] += 10**15  # 10^6 s late
     phases, notes = segment_phases(Signals(*SPAN, (t, x), imu))
     assert_close(phases, clean_phases())
-    assert notes == [f"{APERTURE}: 1 time stamp(s) more than 60 s from both neighbours dropped {REPAIR}"]
+    assert notes == [Note(f"{APERTURE}: 1 time stamp(s) more than 60 s from both neighbours dropped", "repair")]
     _, notes = segment_phases(Signals(*SPAN, (t, x), imu), max_jump_ns=2 * 10**15)
-    assert notes == [f"{APERTURE}: time stamps were not in order; sorted {REPAIR}"]
+    assert notes == [Note(f"{APERTURE}: time stamps were not in order; sorted", "repair")]
 
 
 def test_unsorted_samples_are_sorted():
@@ -205,8 +206,8 @@ def test_unsorted_samples_are_sorted():
     shuffled = imu.sample(frac=1.0, random_state=0)
     phases, notes = segment_phases(Signals(*SPAN, (t[order], x[order]), shuffled))
     assert phases == clean_phases()
-    assert notes == [f"{APERTURE}: time stamps were not in order; sorted {REPAIR}",
-                     f"phases: imu: time stamps were not in order; sorted {REPAIR}"]
+    assert notes == [Note(f"{APERTURE}: time stamps were not in order; sorted", "repair"),
+                     Note("phases: imu: time stamps were not in order; sorted", "repair")]
 
 
 @pytest.mark.filterwarnings("error")
@@ -216,8 +217,8 @@ def test_imu_repeats_merged_and_infinite_values_absent():
     imu.loc[100, "linear_acceleration_z"] = np.inf
     phases, notes = segment_phases(Signals(*SPAN, displacement, imu))
     assert_close(phases, clean_phases())
-    assert notes == [f"phases: imu: 1 infinite value(s) dropped {REPAIR}",
-                     f"phases: imu: 2 repeated time stamp(s) (4 samples) merged into their mean {REPAIR}"]
+    assert notes == [Note("phases: imu: 1 infinite value(s) dropped", "repair"),
+                     Note("phases: imu: 2 repeated time stamp(s) (4 samples) merged into their mean", "repair")]
 
 
 def test_cleaning_merges_into_the_mean_and_leaves_clean_signals_alone():
@@ -225,9 +226,9 @@ def test_cleaning_merges_into_the_mean_and_leaves_clean_signals_alone():
     cleaned, notes = clean_signals(Signals(T0, T0 + 30, load=(t, np.array([1.0, 2.0, 4.0, 6.0, np.nan, 5.0]))))
     np.testing.assert_array_equal(cleaned.load[0], T0 + np.array([0, 10, 30]))
     np.testing.assert_array_equal(cleaned.load[1], [1.0, 4.0, 5.0])
-    assert notes == [f"phases: finger load (strain gauges): 1 non-finite value(s) dropped {REPAIR}",
-                     "phases: finger load (strain gauges): 1 repeated time stamp(s) (3 samples) merged into their "
-                     f"mean {REPAIR}"]
+    assert notes == [Note("phases: finger load (strain gauges): 1 non-finite value(s) dropped", "repair"),
+                     Note("phases: finger load (strain gauges): 1 repeated time stamp(s) (3 samples) merged into "
+                          "their mean", "repair")]
     displacement, imu = signals(1.5, 3.0)
     cleaned, notes = clean_signals(Signals(*SPAN, displacement, imu))
     assert notes == [] and cleaned.imu.equals(imu)
@@ -261,22 +262,22 @@ def test_all_manual_phases_are_kept_as_given_gaps_included():
 def test_a_manual_grasp_alone_bounds_the_others(failed):
     phases, method, notes = resolve_phases({"grasp": (T0 + 2 * S, T0 + 4 * S)}, recording(failed))
     assert phases == {"approach": (T0, T0 + 2 * S), "grasp": (T0 + 2 * S, T0 + 4 * S), "lift": (T0 + 4 * S, SPAN[1])}
-    assert method == "manual" and notes == ["phases: grasp manual; approach, lift filled automatically"]
+    assert method == "manual" and notes == [Note("phases: grasp manual; approach, lift filled automatically")]
 
 
 def test_a_manual_approach_ends_where_the_grasp_starts_and_the_automatic_lift_ends_it():
     lift = clean_phases()["lift"][0]
     phases, method, notes = resolve_phases({"approach": (T0, T0 + 2 * S)}, recording())
     assert phases == {"approach": (T0, T0 + 2 * S), "grasp": (T0 + 2 * S, lift), "lift": (lift, SPAN[1])}
-    assert notes == ["phases: approach manual; grasp, lift filled automatically"]
+    assert notes == [Note("phases: approach manual; grasp, lift filled automatically")]
 
 
 def test_a_manual_approach_past_the_automatic_lift_leaves_an_empty_grasp():
     lift = clean_phases()["lift"][0]
     phases, _, notes = resolve_phases({"approach": (T0, T0 + 4 * S)}, recording())
     assert phases == {"approach": (T0, T0 + 4 * S), "grasp": (T0 + 4 * S, T0 + 4 * S), "lift": (T0 + 4 * S, SPAN[1])}
-    assert notes[0] == (f"phases: the automatic lift onset {lift} lies outside [{T0 + 4 * S}, {SPAN[1]}], left by the "
-                        f"manual phases; moved to {T0 + 4 * S}")
+    assert notes[0] == Note(f"phases: the automatic lift onset {lift} lies outside [{T0 + 4 * S}, {SPAN[1]}], left "
+                            f"by the manual phases; moved to {T0 + 4 * S}")
 
 
 def test_a_manual_lift_alone_splits_at_the_automatic_grasp_onset():
@@ -288,7 +289,7 @@ def test_a_manual_lift_alone_splits_at_the_automatic_grasp_onset():
 def test_without_automatic_phases_two_missing_phases_are_left_out():
     phases, method, notes = resolve_phases({"approach": (T0, T0 + 2 * S)}, recording(failed=True))
     assert phases == {"approach": (T0, T0 + 2 * S)} and method == "manual"
-    assert notes[-1] == "phases: grasp and lift not filled: no automatic phases to split them"
+    assert notes[-1] == Note("phases: grasp and lift not filled: no automatic phases to split them", "warning")
 
 
 @pytest.mark.parametrize("manual, message", [

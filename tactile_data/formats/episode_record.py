@@ -6,9 +6,9 @@ import hashlib
 import json
 from typing import Any
 
-from tactile_data.episode import PHASES, Episode
+from tactile_data.episode import PHASES, Episode, Note
 
-__all__ = ["FIELDS", "content_hash", "episode_fields", "from_fields", "from_values"]
+__all__ = ["FIELDS", "content_hash", "episode_fields", "from_fields", "from_values", "report_values"]
 
 # The Episode attributes that the MCAP metadata record and the episodes row carry.
 FIELDS = ("episode_id", "source", "object", "label", "phases", "phases_method", "meta", "inputs",
@@ -23,10 +23,16 @@ def content_hash(inputs: dict[str, str]) -> str:
     return digest.hexdigest()
 
 
+def report_values(report: list[Note]) -> list[dict[str, str]]:
+    """An episode's report as stored (JSON): ``[{"kind": ..., "text": ...}, ...]``."""
+    return [note.to_json() for note in report]
+
+
 def episode_fields(episode: Episode) -> dict[str, str]:
     """Returns the episode's descriptive fields, each JSON-encoded (streams excluded)."""
     values: dict[str, Any] = {name: getattr(episode, name) for name in FIELDS}
     values["phases"] = {p: list(v) for p, v in episode.phases.items()}
+    values["report"] = report_values(episode.report)
     values["prototype"] = episode.prototype
     values["content_hash"] = content_hash(episode.inputs)
     return {name: json.dumps(value, sort_keys=True) for name, value in values.items()}
@@ -35,6 +41,7 @@ def episode_fields(episode: Episode) -> dict[str, str]:
 def from_values(values: dict[str, Any], **kwargs: Any) -> Episode:
     """Returns an Episode from its descriptive fields (decoded); ``kwargs`` go to the constructor."""
     values = {name: values[name] for name in FIELDS if name in values}
+    values["report"] = [Note.from_json(note) for note in values.get("report") or []]
     phases = values.pop("phases", None) or {}
     values["phases"] = {p: (int(phases[p][0]), int(phases[p][1])) for p in PHASES if p in phases}
     return Episode(**values, **kwargs)

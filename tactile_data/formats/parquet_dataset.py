@@ -210,7 +210,7 @@ def episode_row(episode: Episode, *, stats: dict[str, StreamStats], mcap_path: s
         "converter_version": episode.converter_version,
         "meta_json": json.dumps(episode.meta, sort_keys=True),
         "inputs_json": json.dumps(episode.inputs, sort_keys=True),
-        "report_json": json.dumps(episode.report),
+        "report_json": json.dumps(fields["report"]),
     }
     for phase in PHASES:
         start, end = episode.phases.get(phase, (None, None))

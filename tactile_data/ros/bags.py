@@ -24,7 +24,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
-from tactile_data.episode import REPAIR
+from tactile_data.episode import Note
 from tactile_data.errors import TrialError
 from tactile_data.ros.bulk_decode import Columns, Decoded, Encoding, decode_columns
 from tactile_data.ros.typestore import typestore
@@ -149,7 +149,7 @@ def bag_types(paths: Sequence[Path], rel: str) -> dict[str, str]:
 
 
 def read_topics(paths: Sequence[Path], rel: str,
-                wanted: Mapping[str, str]) -> tuple[dict[str, TopicMessages], list[str]]:
+                wanted: Mapping[str, str]) -> tuple[dict[str, TopicMessages], list[Note]]:
     """Reads some topics of a bag in one pass; returns them by topic and report lines.
 
     The messages of each topic are decoded in bulk (:mod:`tactile_data.ros.bulk_decode`);
@@ -186,17 +186,17 @@ def read_topics(paths: Sequence[Path], rel: str,
         groups, unreadable = decoded[topic]
         received_ns = np.asarray(sinks[topic][1], np.int64)
         if unreadable:
-            notes.append(f"{paths[0].name}: {topic}: {unreadable} of {len(received_ns)} messages cannot be "
-                         f"deserialised; left out {REPAIR}")
+            notes.append(Note(f"{paths[0].name}: {topic}: {unreadable} of {len(received_ns)} messages cannot be "
+                         f"deserialised; left out", "loss"))
         if not groups:
             raise TrialError(f"{rel}: topic {topic} holds no {'readable ' if unreadable else ''}messages")
         found[topic], time_notes = _in_time_order(paths[0].name, topic, msgtype, groups, received_ns)
-        notes += [f"{topic}: {len(found[topic].t_ns)} messages", *time_notes]
+        notes += [Note(f"{topic}: {len(found[topic].t_ns)} messages"), *time_notes]
     return found, notes
 
 
 def _in_time_order(bag: str, topic: str, msgtype: str, groups: list[Columns],
-                   received: np.ndarray) -> tuple[TopicMessages, list[str]]:
+                   received: np.ndarray) -> tuple[TopicMessages, list[Note]]:
     """The messages of a topic of the bag file ``bag`` in time order (:func:`_time_order`) and
     report lines."""
     decoded = np.sort(np.concatenate([g.index for g in groups]))  # bag order, unreadable messages left out
@@ -218,16 +218,16 @@ def _message_times(groups: list[Columns], received: np.ndarray) -> np.ndarray:
     return np.where(stamped != 0, stamped, received)
 
 
-def _time_order(times: np.ndarray, name: str) -> tuple[np.ndarray, list[str]]:
+def _time_order(times: np.ndarray, name: str) -> tuple[np.ndarray, list[Note]]:
     """Which of the messages (times in bag order) to keep, in time order, and report lines. A time
     that jumps far from both neighbours is a glitch, not a sample time: its message is left out."""
     jumps = jump_outliers(times)
     order = np.flatnonzero(~jumps)
-    notes = [f"{name}: {int(jumps.sum())} of {len(times)} time stamps more than {MAX_JUMP_NS / NS_PER_S:g} s from "
-             f"both neighbours; dropped {REPAIR}"] if jumps.any() else []
+    notes = [Note(f"{name}: {int(jumps.sum())} of {len(times)} time stamps more than {MAX_JUMP_NS / NS_PER_S:g} s from "
+             f"both neighbours; dropped", "repair")] if jumps.any() else []
     if np.any(np.diff(times[order]) < 0):
         order = order[np.argsort(times[order], kind="stable")]
-        notes.append(f"{name} time stamps were not in order; sorted {REPAIR}")
+        notes.append(Note(f"{name} time stamps were not in order; sorted", "repair"))
     return order, notes
 
 

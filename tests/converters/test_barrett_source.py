@@ -12,6 +12,7 @@ import pytest
 
 import tactile_data as td
 from bagtools import CUSTOM, T0, custom_store, joint_state, stamp, write_bag
+from conftest import lines
 from tactile_data.assessment import AssessmentParams, grasp_quality
 from tactile_data.convert import convert
 from tactile_data.converters import detect_source
@@ -240,7 +241,8 @@ def test_label_is_computed_from_both_q_and_both_are_stored(tmp_path):
     assert abs(closed - (T0 + int(CLOSING_S[1] * 1e9))) < 0.1e9
     assert meta["assessment"] == {"t_star": 2.0, "s_star": 0.5, "k_t": 6.0, "k_s": 6.0, "threshold": 0.6}
     assert meta["grasp"] == {"x": 120, "y": 80, "angle_deg": 47.0, "angle_class": 5}
-    assert any(line.startswith("assessment: q_closed") and line.endswith(": unstable") for line in episode.report)
+    assert any(line.startswith("assessment: q_closed") and line.endswith(": unstable")
+               for line in lines(episode.report))
 
 
 def test_stable_needs_q_above_the_threshold_at_the_closing_too(tmp_path):
@@ -270,7 +272,7 @@ def test_without_a_closing_q_final_alone_decides_and_the_report_says_so(tmp_path
     assert episode.meta["q_final"] == pytest.approx(final_q(samples)) and episode.meta["q_final"] > 0.6
     assert episode.label == "stable"
     assert any(line.startswith("assessment: q_closed none (no closing found: q_final alone decides), q_final ")
-               and line.endswith(": stable") for line in episode.report)
+               and line.endswith(": stable") for line in lines(episode.report))
 
 
 def test_given_label_wins_and_q_is_still_stored(tmp_path):
@@ -371,7 +373,7 @@ def test_csv_without_positions_segments_on_contact(tmp_path):
     episode = td.open_dataset(out / "dataset").episode("trial_000")
     assert episode.phases_method == "auto"
     assert abs(episode.phases["grasp"][0] - (T0 + int(1.3e9))) < 0.1e9  # contact onset
-    assert "barrett.csv: no pos_ columns; phases from the taxels alone" in episode.report
+    assert "barrett.csv: no pos_ columns; phases from the taxels alone" in lines(episode.report)
     assert np.isnan(episode.stream("joints")["position"]).all()
 
 
@@ -461,7 +463,7 @@ def test_out_of_order_stamps_are_sorted_as_a_repair(tmp_path):
     out = tmp_path / "out"
     summary = convert(trial, out)
     assert ("grasp.bag: /bhand_node/tact_array time stamps were not in order; sorted (repair)"
-            in summary.results[0].report)
+            in lines(summary.results[0].report))
     taxels = td.open_dataset(out / "dataset").episode("trial_000").stream("taxels")
     assert taxels["t_ns"].is_monotonic_increasing
     np.testing.assert_array_equal(np.stack(taxels["values"][::4]), samples.fingers[:, 0])
@@ -477,7 +479,7 @@ def test_a_message_stamped_a_million_seconds_late_is_dropped_as_a_repair(tmp_pat
     write_bag(trial / "grasp.bag", "ros1", recs)
     summary = convert(trial, tmp_path / "out")
     assert ("grasp.bag: /bhand_node/tact_array: 1 of 60 time stamps more than 60 s from both neighbours; dropped "
-            "(repair)") in summary.results[0].report
+            "(repair)") in lines(summary.results[0].report)
     episode = td.open_dataset(tmp_path / "out" / "dataset").episode("trial_000")
     assert episode.time_range == (T0, samples.t_ns[-1] + 1)  # the last joint state, 1 ns after the last taxels
     taxels = episode.stream("taxels")
@@ -491,8 +493,9 @@ def test_csv_row_stamped_far_from_both_neighbours_is_dropped(tmp_path):
     df.loc[7, "t_ns"] -= 10**15
     df.to_csv(trial / "barrett.csv", index=False)
     summary = convert(trial, tmp_path / "out")
-    assert any(line.startswith("barrett.csv: 1 ") and line.endswith(" (repair)") for line in summary.results[0].report)
-    assert "barrett.csv: 29 samples" in summary.results[0].report
+    assert any(line.startswith("barrett.csv: 1 ") and line.endswith(" (repair)")
+               for line in lines(summary.results[0].report))
+    assert "barrett.csv: 29 samples" in lines(summary.results[0].report)
     episode = td.open_dataset(tmp_path / "out" / "dataset").episode("trial_000")
     assert episode.time_range == (T0, samples.t_ns[-1])
 
@@ -530,7 +533,7 @@ def test_csv_rows_out_of_order_are_sorted(tmp_path):
     df.iloc[[5, 6]] = df.iloc[[6, 5]].to_numpy()
     df.to_csv(trial / "barrett.csv", index=False)
     summary = convert(trial, tmp_path / "out")
-    assert "barrett.csv: time stamps were not in order; sorted (repair)" in summary.results[0].report
+    assert "barrett.csv: time stamps were not in order; sorted (repair)" in lines(summary.results[0].report)
 
 
 def test_the_bags_frame_ids_are_kept_and_an_empty_one_becomes_the_streams_name(tmp_path):

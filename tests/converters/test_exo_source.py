@@ -18,6 +18,7 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
+from conftest import lines
 from tactile_data.converters import exo, video
 from tactile_data.converters.trial import Trial
 from tactile_data.discover import find_trials
@@ -103,7 +104,7 @@ def test_swapped_frame_times_are_passed_on_in_time_order_and_reported(trial):
     assert frames == [*range(10), 11, 10, *range(12, FRAMES)]
     assert times == sorted(before)
     assert ("tactip_0.frames.csv: 1 frames' times go backwards (the first: frame 11); frames passed on in time "
-            "order (repair)") in episode.report
+            "order (repair)") in lines(episode.report)
 
 
 def test_frames_too_far_out_of_time_order_fail_naming_the_first(trial):
@@ -124,9 +125,9 @@ def test_shared_and_outlying_frame_times(trial):
     assert frames == [f for f in range(FRAMES) if f != 40]
     assert times == sorted(np.delete(np.where(np.arange(FRAMES) == 20, before[19], before), 40))
     assert ("tactip_0.frames.csv: 1 time stamps more than 60 s from both neighbours (the first on line 42); "
-            "dropped (repair)") in episode.report
+            "dropped (repair)") in lines(episode.report)
     assert ("tactip_0.frames.csv: 1 frames share the time of another (the first: frame 20); kept in frame order "
-            "(repair)") in episode.report
+            "(repair)") in lines(episode.report)
 
 
 def test_held_back_counts_the_frames_waiting():
@@ -156,8 +157,8 @@ def test_two_videos_for_one_camera_are_an_error_naming_both(trial):
 def test_a_second_imu_format_is_reported_as_not_read(trial):
     (trial / "imu.txt").write_text("not even a header\n")
     episode, _ = convert(trial)
-    assert "imu.txt: not read, imu.bin is the IMU recording (repair)" in episode.report
-    assert any(line.startswith("imu.bin: ") for line in episode.report)
+    assert "imu.txt: not read, imu.bin is the IMU recording (warning)" in lines(episode.report)
+    assert any(line.startswith("imu.bin: ") for line in lines(episode.report))
     (trial / "imu.csv").write_text("x\n")
     assert error_of(trial) == "trial_000/imu.txt and trial_000/imu.csv: two files for the IMU text export (keep one)"
 
@@ -196,14 +197,14 @@ def test_displacement_with_inf_and_an_outlying_stamp(trial):
         warnings.simplefilter("error")  # no numpy warning on inf
         episode, _ = convert(trial)
     kept = len(table) - 3
-    assert f"displacement.csv: {kept} samples" in episode.report
+    assert f"displacement.csv: {kept} samples" in lines(episode.report)
     assert ("displacement.csv: 1 time stamps more than 60 s from both neighbours (the first on line 122); "
-            "dropped (repair)") in episode.report
+            "dropped (repair)") in lines(episode.report)
     assert ("displacement.csv: 2 mm values are missing or not finite (the first on line 52); dropped (loss)"
-            in episode.report)
+            in lines(episode.report))
     path.write_text("t_ns,mm\n1,inf\n2,-inf\n")
     episode, _ = convert(trial)
-    assert "displacement.csv: holds no samples; treated as absent (loss)" in episode.report
+    assert "displacement.csv: holds no samples; treated as absent (loss)" in lines(episode.report)
 
 
 def test_trial_json_types_decide_interrupted(trial):
@@ -262,7 +263,7 @@ def test_imu_times_going_backwards_are_a_repair_and_samples_stay_in_time_order(t
     times = imu_written(mcap)
     assert times == sorted(times) and len(times) == len(expected)
     assert (f"imu.bin.times.csv: 1 rows' times go backwards (the first at offset {table.offset[3]}); left out, the "
-            "samples timed by the rows around them, in time order (repair)") in episode.report
+            "samples timed by the rows around them, in time order (repair)") in lines(episode.report)
     moved = [k for k, (a, b) in enumerate(zip(times, expected)) if a != b]
     assert moved and np.abs(np.array(times) - expected).max() < table.t_ns[5] - table.t_ns[2]
 
@@ -284,7 +285,7 @@ def test_video_suffixes_in_any_case(trial, suffixes):
     assert [(t.source, t.problem) for t in find_trials(trial).trials] == [("exo", None)]
     episode, mcap = convert(trial)
     assert [len(frames_written(mcap, f"tactip_{k}")[0]) for k in (0, 1)] == [FRAMES, FRAMES]
-    assert "tactip_1: absent" not in episode.report
+    assert "tactip_1: absent" not in lines(episode.report)
 
 
 def test_the_same_video_name_in_two_cases_is_two_files(trial):

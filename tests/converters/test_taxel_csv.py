@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import lines
 from tactile_data.converters.taxel_csv import SOURCE, TableError, detect_file, read_table
 from tactile_data.converters.trial import ConvertOptions
 from tactile_data.errors import TrialError
@@ -58,7 +59,7 @@ def test_ids_are_stem_and_zero_padded_row(tmp_path: Path) -> None:
     assert episodes[11].episode_id == "my-set-00011"
     assert all(e.source == SOURCE == "taxel-csv" for e in episodes)
     assert all(not e.phases and e.phases_method is None for e in episodes)
-    assert report == ["my-set.csv: 12 rows; pads a 3, b 2; labels 6 unstable, 6 stable, 0 none"]
+    assert lines(report) == ["my-set.csv: 12 rows; pads a 3, b 2; labels 6 unstable, 6 stable, 0 none"]
 
 
 def test_snapshot_meta_and_object(tmp_path: Path) -> None:
@@ -82,7 +83,7 @@ def test_no_object_or_label_columns(tmp_path: Path) -> None:
     episodes, report = read_table(grasps(tmp_path), ConvertOptions(pads={"a": "a_"}))
     assert all(e.object is None and e.label is None for e in episodes)
     assert episodes[0].meta["columns"] == {"object": "obj0", "slipped": "0", "b_1": "1", "b_2": "2"}
-    assert report == ["grasps.csv: 3 rows; pads a 3"]
+    assert lines(report) == ["grasps.csv: 3 rows; pads a 3"]
 
 
 def test_label_polarity_is_text(tmp_path: Path) -> None:
@@ -135,7 +136,7 @@ def test_header_only_gives_no_episodes(tmp_path: Path) -> None:
     path = write_csv(tmp_path / "empty.csv", ["object", "slipped", "a_1"], [])
     episodes, report = read_table(path, ConvertOptions(label_column="slipped", unstable_when="1", pads={"a": "a_"}))
     assert episodes == []
-    assert report == ["empty.csv: 0 rows; pads a 1; labels 0 unstable, 0 stable, 0 none"]
+    assert lines(report) == ["empty.csv: 0 rows; pads a 1; labels 0 unstable, 0 stable, 0 none"]
 
 
 def test_byte_order_mark(tmp_path: Path) -> None:
@@ -308,7 +309,7 @@ def test_real_biotac_set(real_file: Path) -> None:
     unstable = sum(r["slipped"] == "1" for r in rows)
     assert sum(e.label == "unstable" for e in episodes) == unstable
     assert sum(e.label == "stable" for e in episodes) == len(rows) - unstable
-    assert report == [f"biotac-palmdown-grasps.csv: 1276 rows; pads ff 24, mf 24, th 24; "
+    assert lines(report) == [f"biotac-palmdown-grasps.csv: 1276 rows; pads ff 24, mf 24, th 24; "
                       f"labels {unstable} unstable, {len(rows) - unstable} stable, 0 none"]
 
     episode = next(e for e in episodes if e.episode_id == "biotac-palmdown-grasps-00042")

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import lines
 from tactile_data.converters.trial import (
     MAX_META_BYTES,
     Trial,
@@ -22,7 +23,7 @@ from tactile_data.converters.trial import (
     set_phases,
     time_outliers,
 )
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.phases import Signals
 
@@ -195,8 +196,8 @@ def test_time_outliers_are_reported_by_line():
     t = np.array([0, 10, 20, 10**15, 40, 50]) * 1_000_000
     outliers, notes = time_outliers(t, "displacement.csv")
     assert outliers.tolist() == [False, False, False, True, False, False]
-    assert notes == ["displacement.csv: 1 time stamps more than 60 s from both neighbours (the first on line 5); "
-                     "dropped (repair)"]
+    assert notes == [Note("displacement.csv: 1 time stamps more than 60 s from both neighbours (the first on line "
+                          "5); dropped", "repair")]
     assert time_outliers(t[:3], "x.csv")[1] == []
 
 
@@ -207,11 +208,11 @@ def test_manual_phases_win_and_segmentation_fills_the_rest_in_one_place(tmp_path
     """apply_phases is what both convert (set_phases) and annotate call."""
     t = np.arange(0, 10 * S, S // 100)
     contact = (t, np.clip((t / S - 4.0) / 0.5, 0, 1))  # contact from 4 s
-    episode = Episode(episode_id="trial_000", source="x", report=["x.csv: 10 samples", "phases: old note"])
+    episode = Episode(episode_id="trial_000", source="x", report=[Note("x.csv: 10 samples"), Note("phases: old note")])
     apply_phases(episode, {"approach": (0, 2 * S)}, Signals(0, int(t[-1]), contact=contact), None)
     assert episode.phases_method == "manual" and episode.phases["approach"] == (0, 2 * S)
     assert episode.phases["grasp"][0] == 2 * S and episode.phases["lift"][1] == t[-1]
-    assert episode.report[0] == "x.csv: 10 samples" and "phases: old note" not in episode.report
+    assert episode.report[0] == Note("x.csv: 10 samples") and "phases: old note" not in lines(episode.report)
     apply_phases(episode, None, Signals(S, int(t[-1]), contact=contact), 0)  # the recording started at 0
     assert episode.phases_method == "auto" and episode.phases["approach"][0] == 0
     assert abs(episode.phases["grasp"][0] - 4 * S) < S // 10

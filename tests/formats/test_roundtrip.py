@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -10,7 +12,8 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 import tactile_data as td
-from tactile_data.episode import Episode
+from tactile_data.episode import Episode, Note
+from tactile_data.formats.episode_record import episode_fields
 from tactile_data.formats.episode_writer import EpisodeWriter, mcap_path_of, write_episode
 from tactile_data.formats.parquet_dataset import write_episodes_table
 from tactile_data.frames import preprocess
@@ -38,6 +41,20 @@ def test_mcap_round_trip_keeps_everything(tmp_path, episode):
         assert list(theirs["frame"]) == list(ours["frame"])  # indices survive a dropped frame
         assert [f.data for f in theirs["image"]] == [f.data for f in ours["image"]]  # JPEG passed through
     assert back.stream("phases")["phase"].tolist() == ["approach", "grasp", "lift"]
+
+
+def test_report_notes_are_stored_with_their_kind(episode):
+    """Notes are stored (MCAP metadata, ``report_json``) as {"kind", "text"} objects; a bare string
+    (episodes written before notes had kinds) reads as info; a wrong kind or shape is refused."""
+    assert json.loads(episode_fields(episode)["report"]) == [{"kind": "info", "text": "imu.bin: 50 packets"},
+                                  {"kind": "repair", "text": "imu.bin: 2 samples sorted"}]
+    assert [n.needs_attention for n in episode.report] == [False, True]
+    assert str(episode.report[1]) == "imu.bin: 2 samples sorted (repair)"
+    assert Note.from_json("x.csv: sorted (repair)") == Note("x.csv: sorted (repair)")
+    with pytest.raises(ValueError, match="note kind must be one of info, warning, repair, loss, not 'fixed'"):
+        Note.from_json({"kind": "fixed", "text": "x"})
+    with pytest.raises(ValueError, match="not a report note"):
+        Note.from_json(["x"])
 
 
 def test_mcap_to_parquet_to_episode_loses_nothing(tmp_path, episode):

@@ -26,6 +26,7 @@ from bagtools import (
     stamp,
     write_bag,
 )
+from conftest import lines
 from tactile_data.converters.hands import bag_name, topics_for
 from tactile_data.converters.trial import ConvertOptions, Trial
 from tactile_data.errors import TrialError
@@ -117,7 +118,7 @@ def test_read_topics_gives_header_times_and_joint_frame(tmp_path, kind):
     found, notes = read(trial, [path], JOINTS_WANTED)
     data = found["/joint_states"]
     assert data.t_ns.tolist() == [T0 + i * 10_000_000 for i in range(5)]
-    assert notes == ["/joint_states: 5 messages"]
+    assert lines(notes) == ["/joint_states: 5 messages"]
     df = joint_frame(data)
     assert df["joint"].tolist()[:4] == ["a", "b", "a", "b"]
     assert df["position"].tolist()[:4] == [0, 0, 1, -1]
@@ -141,7 +142,7 @@ def test_out_of_order_stamps_are_sorted_and_reported(tmp_path):
     data = found["/joint_states"]
     assert data.t_ns.tolist() == [T0 + 1000 * k for k in range(4)]
     assert [m.position[0] for m in messages(data)] == [0, 1, 2, 3]
-    assert notes[-1] == "x.bag: /joint_states time stamps were not in order; sorted (repair)"
+    assert str(notes[-1]) == "x.bag: /joint_states time stamps were not in order; sorted (repair)"
 
 
 @pytest.mark.parametrize("n", [5, 2 * FEW])  # messages decoded one by one, and in bulk
@@ -154,7 +155,7 @@ def test_a_stamp_far_from_both_neighbours_is_dropped_as_a_repair(tmp_path, n):
     kept = [i for i in range(n) if i != 2]
     assert data.t_ns.tolist() == [T0 + i * 10_000_000 for i in kept]
     assert [m.position[0] for m in messages(data)] == kept
-    assert notes == [f"/joint_states: {n - 1} messages",
+    assert lines(notes) == [f"/joint_states: {n - 1} messages",
                      f"x.bag: /joint_states: 1 of {n} time stamps more than 60 s from both neighbours; "
                      "dropped (repair)"]
 
@@ -277,5 +278,5 @@ def test_messages_that_cannot_be_deserialised_are_counted_and_left_out(tmp_path,
                 writer.write(connection, t, raw)
     found, notes = read(Trial(tmp_path), [path], JOINTS_WANTED)
     assert len(found["/joint_states"].t_ns) == 19
-    assert f"{path.name}: /joint_states: 1 of 20 messages cannot be deserialised; left out (repair)" in notes
+    assert f"{path.name}: /joint_states: 1 of 20 messages cannot be deserialised; left out (loss)" in lines(notes)
     assert [m.position[0] for m in messages(found["/joint_states"])] == [i for i in range(20) if i != 3]
