@@ -26,6 +26,12 @@ IMU_COLUMNS = (
 )
 
 
+@pytest.fixture(autouse=True)
+def private_cache(tmp_path, monkeypatch):
+    """Every test builds its own frame and feature cache (tactile_data.torch)."""
+    monkeypatch.setenv("TACTILE_DATA_CACHE", str(tmp_path / "cache"))
+
+
 def real_folder(name: str) -> Path:
     """Returns ``../shared/real/<name>`` (or ``$TACTILE_DATA_REAL/<name>``); skips when absent."""
     root = Path(os.environ.get("TACTILE_DATA_REAL", Path(__file__).parents[1] / ".." / "shared" / "real"))

@@ -299,10 +299,15 @@ class Dataset:
         Raises:
             EpisodeFileError: The table's file is truncated or corrupt.
         """
-        data = self._read(name, episode_id)
+        data = self.arrow(name, episode_id)
         return None if data is None else data.to_pandas()
 
-    def _read(self, name: str, episode_id: str) -> pa.Table | None:
+    def arrow(self, name: str, episode_id: str) -> pa.Table | None:
+        """:meth:`table` as an Arrow table (no conversion to pandas).
+
+        Raises:
+            EpisodeFileError: The table's file is truncated or corrupt.
+        """
         path = self.root / name / f"{episode_id}.parquet"
         if not path.exists():
             return None
@@ -329,7 +334,7 @@ class Dataset:
     def _stream(self, episode_id: str, entry: dict[str, Any]) -> pd.DataFrame:
         stream, kind = entry["stream"], kind_of(entry["stream"])
         assert kind.table is not None  # streams.parquet lists sample streams only
-        data = self._read(kind.table, episode_id)
+        data = self.arrow(kind.table, episode_id)
         if data is None:
             raise FileNotFoundError(f"{self.root}: stream {stream} of {episode_id} is missing "
                                     f"({kind.table}/{episode_id}.parquet)")

@@ -1,0 +1,118 @@
+"""MomentFeatureDataset and TaxelSequenceDataset, on synthetic hands and the real BioTac SP set."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from conftest import real_folder
+from tactile_data.convert import convert
+from tactile_data.converters.trial import ConvertOptions
+from tactile_data.synth.barrett import synth_barrett_session
+from tactile_data.synth.robotiq import synth_robotiq_session
+from tactile_data.torch import MomentFeatureDataset, TaxelSequenceDataset, pad_moments, resize_time
+
+
+@pytest.fixture(scope="module")
+def robotiq(tmp_path_factory):
+    raw = tmp_path_factory.mktemp("robotiq")
+    synth_robotiq_session(raw / "raw", episodes=8, seed=2)
+    assert not convert(raw / "raw", raw / "out").failed
+    return raw / "out"
+
+
+@pytest.fixture(scope="module")
+def barrett(tmp_path_factory):
+    raw = tmp_path_factory.mktemp("barrett")
+    synth_barrett_session(raw / "raw", episodes=3, seed=2)
+    assert not convert(raw / "raw", raw / "out").failed
+    return raw / "out"
+
+
+@settings(deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 5), st.integers(1, 6)),
+              elements=st.one_of(st.floats(0, 100), st.just(np.nan))))
+def test_moments_match_the_sums_of_their_definition(grid):
+    m00 = m10 = m01 = 0.0
+    for a in range(grid.shape[0]):
+        for b in range(grid.shape[1]):
+            f = 0.0 if np.isnan(grid[a, b]) else grid[a, b]
+            m00, m10, m01 = m00 + f, m10 + a * f, m01 + b * f
+    np.testing.assert_allclose(pad_moments(grid, 1), [m00, m10, m01], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(pad_moments(grid, 0), [m00], rtol=1e-12, atol=1e-9)
+
+
+def test_robotiq_gives_the_papers_17_features_at_the_closing(robotiq):
+    raw = MomentFeatureDataset(robotiq, standardize=False, progress=False)
+    assert raw.features.shape == (8, 17) and len(raw.feature_names) == 17
+    assert raw.feature_names[:3] == ["f1_distal.m00", "f1_distal.m10", "f1_distal.m01"]
+    assert raw.feature_names[9:13] == [f"{p}.m00" for p in ("f1_intermediate", "f2_intermediate",
+                                                            "f3_intermediate", "palm")]
+    episode = raw.dataset.episode(raw.episode_ids[0])
+    taxels = episode.stream("taxels")
+    at = taxels.loc[taxels["t_ns"] <= episode.meta["closed_ns"], "t_ns"].max()
+    cell = taxels[(taxels["t_ns"] == at) & (taxels["pad"] == "f1_distal")].iloc[0]
+    grid = np.asarray(cell["values"], float).reshape(cell["rows"], cell["cols"])
+    np.testing.assert_allclose(raw.features[0, :3], pad_moments(grid, 1), rtol=1e-5)
+    item = raw[0]
+    assert item["prototype"] >= 0 and item["object"] and item["label"].dtype == torch.int64
+
+
+def test_standardisation_uses_the_training_split_only_and_constant_features_stay_zero(robotiq, tmp_path):
+    split = {"test_fraction": 0.3, "seed": 1}
+    train = MomentFeatureDataset(robotiq, "train", progress=False, **split)
+    test = MomentFeatureDataset(robotiq, "test", progress=False, **split)
+    raw_test = MomentFeatureDataset(robotiq, "test", standardize=False, progress=False, **split)
+    raw_train = MomentFeatureDataset(robotiq, "train", standardize=False, progress=False, **split)
+    assert not set(train.objects) & set(test.objects)
+    mean, std = raw_train.features.mean(0), raw_train.features.std(0)
+    varying = std > 1e-6
+    np.testing.assert_allclose(train.features.mean(0)[varying], 0, atol=1e-4)
+    np.testing.assert_allclose(test.features[:, varying], ((raw_test.features - mean) / np.where(varying, std, 1))
+                               [:, varying], rtol=1e-3, atol=1e-3)
+    assert np.isfinite(test.features).all() and (test.features[:, ~varying] == 0).all()
+    again = MomentFeatureDataset(robotiq, "test", split_file=train.save_split(tmp_path / "split.json"), progress=False)
+    np.testing.assert_array_equal(again.features, test.features)
+    X, y, groups = test.to_numpy()
+    assert X.shape[0] == len(y) == len(groups) and set(groups) == set(test.objects)
+
+
+def test_barrett_sequences_have_75_channels_over_the_grasp(barrett):
+    ds = TaxelSequenceDataset(barrett, length=40, progress=False)
+    assert ds.sequences.shape == (3, 75, 40) and ds.channels[-3:] == [f"bh_j{i}2_joint.effort" for i in (1, 2, 3)]
+    assert ds[0]["sequence"].dtype == torch.float32
+    with_palm = TaxelSequenceDataset(barrett, length=40, palm=True, window="all", progress=False)
+    assert with_palm.sequences.shape == (3, 99, 40)
+    moments = MomentFeatureDataset(barrett, standardize=False, progress=False)
+    assert moments.features.shape == (3, 3 * 3 + 1 + 4)
+
+
+@given(arrays(np.float64, st.tuples(st.integers(1, 4), st.integers(2, 30)), elements=st.floats(-1e3, 1e3)),
+       st.integers(1, 50))
+def test_resize_time_is_linear_interpolation_along_time(values, length):
+    out = resize_time(values, length)
+    at = np.linspace(0, values.shape[1] - 1, length)
+    for channel in range(values.shape[0]):
+        np.testing.assert_allclose(out[channel], np.interp(at, np.arange(values.shape[1]), values[channel]),
+                                   atol=1e-9)
+
+
+def test_the_real_biotac_set_gives_1276_finite_rows_in_41_groups(tmp_path):
+    folder = real_folder("bts3")
+    options = ConvertOptions(label_column="slipped", unstable_when="1", object_column="object",
+                             pads={"ff": "ff_biotac_", "mf": "mf_biotac_", "th": "th_biotac_"})
+    assert not convert(folder / "biotac-palmdown-grasps.csv", tmp_path / "out", source="taxel-csv",
+                       formats=("parquet",), options=options).failed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing left out
+        ds = MomentFeatureDataset(tmp_path / "out", progress=False)
+    X, y, groups = ds.to_numpy()
+    assert X.shape == (1276, 9) and np.isfinite(X).all() and len(set(groups)) == 41
+    assert (X[:, 1] == 0).all()  # m10 of a 1 x 24 pad: one row, a constant 0 kept at 0
+    assert sorted(np.unique(y)) == [0, 1]
