@@ -55,7 +55,11 @@ class EpisodeDataset(torch.utils.data.Dataset):
         """The episodes of the split that have a label (the others are reported as excluded)."""
         episodes = self.dataset.episodes
         if self.split is not None:
-            episodes = episodes[episodes["episode_id"].map(self.assignment) == self.split]
+            assigned = episodes["episode_id"].map(self.assignment)
+            self.exclude("not in the saved split", episodes.loc[assigned.isna(), "episode_id"])
+            episodes = episodes[assigned == self.split]
+            if not len(episodes):
+                warnings.warn(f"{type(self).__name__}: the {self.split} split is empty ({self.spec})", stacklevel=3)
         self.exclude("no label", episodes.loc[episodes["label"].isna(), "episode_id"])
         return episodes[episodes["label"].notna()].sort_values("episode_id", kind="stable")
 

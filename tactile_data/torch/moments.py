@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from tactile_data.torch.base import LABEL_VALUES, EpisodeDataset
 from tactile_data.torch.cache import cache_folder
-from tactile_data.torch.splits import Split
+from tactile_data.torch.splits import Split, groups_of
 from tactile_data.torch.taxels import is_fingertip, joint_names, joint_series, pad_grids
 
 __all__ = ["DEFAULT_JOINTS", "MomentFeatureDataset", "pad_moments"]
@@ -89,8 +89,12 @@ class MomentFeatureDataset(EpisodeDataset):
                                  f"{stats['names']} != {names}")
             mean, std = np.array(stats["mean"]), np.array(stats["std"])
         else:
-            train = raw[splits == "train"] if (splits == "train").any() else raw
-            mean, std = train.mean(axis=0), train.std(axis=0)
+            train = raw[splits == "train"]
+            if standardize and not len(train):
+                raise ValueError(f"{self.dataset.root}: the split has no training episodes to standardise with "
+                                 "(pass standardize=False, or a split_file with saved statistics)")
+            mean = train.mean(axis=0) if len(train) else np.zeros(len(names))
+            std = train.std(axis=0) if len(train) else np.ones(len(names))
         self.mean, self.std = mean, std
         values = np.where(std > 0, (raw - mean) / np.where(std > 0, std, 1), 0.0) if standardize else raw
         keep = np.ones(len(ids), bool) if split is None else splits == split
@@ -100,6 +104,7 @@ class MomentFeatureDataset(EpisodeDataset):
         self.features = values[keep].astype(np.float32)
         self.labels = rows["label"].map(LABEL_VALUES).to_numpy(np.int64)
         self.objects = rows["object"].astype(object).fillna("").astype(str).to_numpy()
+        self.groups = groups_of(rows.reset_index()).to_numpy()  # an episode without an object: its own group
         self.prototypes = rows["prototype"].astype("Int64").fillna(-1).to_numpy(np.int64)
         self.warn_excluded()
 
@@ -116,8 +121,9 @@ class MomentFeatureDataset(EpisodeDataset):
                 "prototype": int(self.prototypes[index])}
 
     def to_numpy(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(X, y, groups)``: features ``[N, F]``, labels (1 = stable) and objects, for scikit-style use."""
-        return self.features, self.labels, self.objects
+        """``(X, y, groups)``: features ``[N, F]``, labels (1 = stable) and objects (an episode without
+        one is a group of its own), for scikit-style use."""
+        return self.features, self.labels, self.groups
 
     def _features(self, episode_ids: list[str], joints: tuple[str, ...] | None, cache_dir: str | Path | None,
                   progress: bool) -> tuple[list[str], list[str], np.ndarray, dict[str, list[str]]]:
@@ -125,7 +131,9 @@ class MomentFeatureDataset(EpisodeDataset):
         the cache when the taxels and joints files are unchanged."""
         root = self.dataset.root
         identity = hashlib.sha256(json.dumps([FORMAT, joints]).encode())
-        for episode_id in episode_ids:
+        for episode_id in episode_ids:  # what the features come from: the episode's row and its files
+            row = self._rows[episode_id]
+            identity.update(json.dumps([row["source"], row["meta_json"]]).encode())
             for table in ("taxels", "joints"):
                 path = root / table / f"{episode_id}.parquet"
                 stat = path.stat() if path.exists() else None

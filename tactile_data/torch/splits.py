@@ -24,7 +24,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-__all__ = ["SPLITS", "SplitSpec", "assign_splits", "load_split", "save_split"]
+__all__ = ["SPLITS", "SplitSpec", "assign_splits", "groups_of", "load_split", "save_split"]
 
 SPLITS = ("train", "val", "test")
 Split = Literal["train", "val", "test"]
@@ -61,11 +61,11 @@ class SplitSpec:
         if self.folds is not None and not (self.folds >= 2 and 0 <= self.fold < self.folds):
             raise ValueError(f"folds must be at least 2 and fold in [0, folds), not folds={self.folds}, "
                              f"fold={self.fold}")
-        if self.leave_out is not None and self.by != "object":
-            raise ValueError("leave_out needs split_by='object'")
+        if self.leave_out is not None and (self.by != "object" or self.folds is not None):
+            raise ValueError("leave_out needs split_by='object' and no folds")
 
 
-def _groups(episodes: pd.DataFrame, by: str) -> pd.Series:
+def groups_of(episodes: pd.DataFrame, by: str = "object") -> pd.Series:
     """Each episode's group: its object (by object; an episode without one is its own), else itself."""
     ids = episodes["episode_id"].astype(str)
     if by == "random":
@@ -94,12 +94,12 @@ def assign_splits(episodes: pd.DataFrame, spec: SplitSpec) -> dict[str, Split]:
     """
     episodes = episodes.sort_values("episode_id", kind="stable")
     rng = np.random.default_rng(spec.seed)
-    group_of = dict(zip(episodes["episode_id"].astype(str), _groups(episodes, spec.by)))
+    group_of = dict(zip(episodes["episode_id"].astype(str), groups_of(episodes, spec.by)))
     strata = (episodes["label"].astype(object).fillna("none") if spec.by == "random"
               else pd.Series("all", index=episodes.index))
     test: set[str] = set()
     val: set[str] = set()
-    for _, part in episodes.groupby(strata.to_numpy(), sort=True):
+    for stratum, part in episodes.groupby(strata.to_numpy(), sort=True):
         sizes = Counter(group_of[e] for e in part["episode_id"].astype(str).tolist())
         groups = sorted(sizes)
         order = [groups[i] for i in rng.permutation(len(groups))]
@@ -109,7 +109,7 @@ def assign_splits(episodes: pd.DataFrame, spec: SplitSpec) -> dict[str, Split]:
             held = {spec.leave_out}
         elif spec.folds is not None:
             if len(order) < spec.folds:
-                what = "objects" if spec.by == "object" else "episodes"
+                what = "objects" if spec.by == "object" else f"{stratum} episodes"
                 raise ValueError(f"{spec.folds} folds need at least as many {what}, there are {len(order)}")
             held = set(np.array_split(np.array(order, dtype=object), spec.folds)[spec.fold].tolist())
         else:

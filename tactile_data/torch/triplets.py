@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+import pandas as pd
 import torch
 
 from tactile_data.episode import PHASES
@@ -79,7 +80,7 @@ class TripletDataset(EpisodeDataset):
             raise ValueError("transforms work on float frames: use dtype='float32' with a transform")
         self.camera, self.size, self.transform, self.dtype, self.random_t = camera, size, transform, dtype, random_t
         self.stacked = not isinstance(camera, int) and camera != "each"
-        self.epoch = 0
+        self._epoch = torch.zeros((), dtype=torch.int64).share_memory_()  # seen by persistent workers too
         self._maps: dict[Path, np.ndarray] = {}
         wanted = self._wanted_streams()
         files = FrameCache(self.dataset, size, cache_dir, progress=progress).ensure(
@@ -93,7 +94,8 @@ class TripletDataset(EpisodeDataset):
             parts, short = [], []
             for stream in streams:
                 frames, times = files[(episode_id, stream)]
-                k = triplet_step(float(rates.get((episode_id, stream), PAPER_FPS) or PAPER_FPS))
+                rate = rates.get((episode_id, stream))
+                k = triplet_step(PAPER_FPS if rate is None or pd.isna(rate) or rate <= 0 else float(rate))
                 spans = _phase_spans(np.load(times), bounds)
                 short += [p for p, (lo, hi) in zip(PHASES, spans) if hi - lo < 2 * k]
                 parts.append(_Stream(frames, spans, k))
@@ -129,9 +131,15 @@ class TripletDataset(EpisodeDataset):
     def __len__(self) -> int:
         return len(self.items)
 
+    @property
+    def epoch(self) -> int:
+        """The epoch whose random T and perturbations the items draw."""
+        return int(self._epoch)
+
     def set_epoch(self, epoch: int) -> None:
-        """Draws new random T and perturbations for the next epoch (as ``DistributedSampler`` does)."""
-        self.epoch = epoch
+        """Draws new random T and perturbations for the next epoch (as ``DistributedSampler`` does),
+        in DataLoader workers too (``persistent_workers=True`` included: the epoch is shared memory)."""
+        self._epoch.fill_(epoch)
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         episode_id, label, camera, streams = self.items[index]

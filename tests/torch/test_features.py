@@ -116,3 +116,36 @@ def test_the_real_biotac_set_gives_1276_finite_rows_in_41_groups(tmp_path):
     assert X.shape == (1276, 9) and np.isfinite(X).all() and len(set(groups)) == 41
     assert (X[:, 1] == 0).all()  # m10 of a 1 x 24 pad: one row, a constant 0 kept at 0
     assert sorted(np.unique(y)) == [0, 1]
+
+
+def test_the_feature_cache_follows_the_episodes_table_and_standardising_needs_a_training_split(robotiq, tmp_path):
+    import json
+    import shutil
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    root = tmp_path / "out"
+    shutil.copytree(robotiq, root)
+    before = MomentFeatureDataset(root, standardize=False, progress=False).features[0]
+    table = pq.read_table(root / "dataset" / "episodes.parquet")
+    metas = [json.loads(m) for m in table["meta_json"].to_pylist()]
+    metas[0]["closed_ns"] += 1_500_000_000  # the hand closed later
+    index = table.schema.get_field_index("meta_json")
+    table = table.set_column(index, table.schema.field(index), pa.array([json.dumps(m) for m in metas]))
+    pq.write_table(table, root / "dataset" / "episodes.parquet")
+    after = MomentFeatureDataset(root, standardize=False, progress=False).features[0]
+    assert not np.array_equal(before, after)
+    objects = sorted(set(MomentFeatureDataset(root, progress=False).objects))
+    with pytest.raises(ValueError, match="no training episodes to standardise with"):
+        MomentFeatureDataset(root, "test", split_file=_all_test_split(root, tmp_path), progress=False)
+    with pytest.raises(ValueError, match="leave_out needs split_by='object' and no folds"):
+        MomentFeatureDataset(root, leave_out=objects[0], folds=2, progress=False)
+
+
+def _all_test_split(root, tmp_path):
+    """A saved split that puts every episode in test."""
+    from tactile_data.torch import SplitSpec, save_split
+
+    ids = MomentFeatureDataset(root, standardize=False, progress=False).episode_ids
+    return save_split(tmp_path / "all-test.json", SplitSpec(), {e: "test" for e in ids})

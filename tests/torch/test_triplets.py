@@ -108,3 +108,29 @@ def test_splits_select_items_by_object(root):
     assert {test[0]["episode_id"], train[0]["episode_id"]} == {"a30", "b60"}
     assert T0 and S  # the helpers' clock
     assert np.isfinite(test[0]["triplets"].numpy()).all()
+
+
+def test_set_epoch_reaches_persistent_workers(root):
+    ds = TripletDataset(root, dtype="uint8", random_t=True, size=16, progress=False)
+    loader = torch.utils.data.DataLoader(ds, batch_size=2, num_workers=2, persistent_workers=True)
+    drawn = []
+    for epoch in range(4):
+        ds.set_epoch(epoch)
+        batch = next(iter(loader))
+        assert batch["triplets"][0, :, :, 0, 0].tolist() == positions(ds[0])  # what the parent draws too
+        drawn.append(tuple(batch["triplets"][0, :, 1, 0, 0].tolist()))
+    assert len(set(drawn)) > 1
+
+
+def test_a_single_frame_stream_is_reported_and_episodes_outside_a_saved_split_too(tmp_path):
+    rows = [coded_episode(tmp_path, "ok", fps=30, frames=90), coded_episode(tmp_path, "one", fps=30, frames=1,
+                                                                            phases_s=(0.0, 0.0, 0.0, 0.0))]
+    root = write_dataset(tmp_path, rows)
+    with pytest.warns(UserWarning, match=r"1 too short for a triplet in the approach phase \(one\)"):
+        first = TripletDataset(root, split="train", size=16, progress=False)
+    saved = first.save_split(tmp_path / "split.json")
+    write_dataset(tmp_path, [*rows, coded_episode(tmp_path, "new", fps=30, frames=90)])
+    with pytest.warns(UserWarning, match=r"1 not in the saved split \(new\)"):
+        TripletDataset(root, split="train", split_file=saved, size=16, progress=False)
+    with pytest.warns(UserWarning, match="the test split is empty"):
+        assert len(TripletDataset(root, split="test", size=16, progress=False)) == 0  # one object: all train
