@@ -19,20 +19,21 @@ from tactile_data.synth.robotiq import synth_robotiq_session
 from tactile_data.torch import MomentFeatureDataset, TaxelSequenceDataset, pad_moments, resize_time
 
 
+def converted(folder, synthesise, episodes: int):
+    """A synthetic session of one hand, converted; returns the output folder."""
+    synthesise(folder / "raw", episodes=episodes, seed=2)
+    assert not convert(folder / "raw", folder / "out").failed
+    return folder / "out"
+
+
 @pytest.fixture(scope="module")
 def robotiq(tmp_path_factory):
-    raw = tmp_path_factory.mktemp("robotiq")
-    synth_robotiq_session(raw / "raw", episodes=8, seed=2)
-    assert not convert(raw / "raw", raw / "out").failed
-    return raw / "out"
+    return converted(tmp_path_factory.mktemp("robotiq"), synth_robotiq_session, 8)
 
 
 @pytest.fixture(scope="module")
 def barrett(tmp_path_factory):
-    raw = tmp_path_factory.mktemp("barrett")
-    synth_barrett_session(raw / "raw", episodes=3, seed=2)
-    assert not convert(raw / "raw", raw / "out").failed
-    return raw / "out"
+    return converted(tmp_path_factory.mktemp("barrett"), synth_barrett_session, 3)
 
 
 @settings(deadline=None)
