@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["KernelLogisticRegression", "gaussian_kernel"]
+__all__ = ["KernelLogisticRegression", "PrototypeKLR", "gaussian_kernel"]
 
 
 def gaussian_kernel(a: np.ndarray, b: np.ndarray, sigma: float) -> np.ndarray:
@@ -144,3 +144,41 @@ class KernelLogisticRegression:
     def score(self, X: Any, y: Any) -> float:
         """Accuracy."""
         return float((self.predict(X) == np.asarray(y)).mean())
+
+
+class PrototypeKLR:
+    """One :class:`KernelLogisticRegression` per shape prototype (Hyttinen et al. eq. 4): a grasp is
+    judged by the model of its prototype; prototypes unseen in training fall back to a model fitted
+    on every grasp (the paper's "no shape" model, also :attr:`shapeless_`).
+
+    Args:
+        **params: The parameters of every model (``c``, ``sigma``, ...).
+    """
+
+    def __init__(self, **params: Any) -> None:
+        self.params = params
+
+    def fit(self, X: Any, y: Any, prototypes: Any) -> PrototypeKLR:
+        """Fits a model per prototype (one whose grasps are all of one class predicts that class)."""
+        X, y, prototypes = np.asarray(X, np.float64), np.asarray(y), np.asarray(prototypes)
+        self.shapeless_ = KernelLogisticRegression(**self.params).fit(X, y)
+        self.models_: dict[Any, KernelLogisticRegression | Any] = {}
+        for prototype in np.unique(prototypes):
+            chosen = prototypes == prototype
+            classes = np.unique(y[chosen])
+            self.models_[prototype] = (KernelLogisticRegression(**self.params).fit(X[chosen], y[chosen])
+                                       if len(classes) == 2 else classes[0])
+        return self
+
+    def predict(self, X: Any, prototypes: Any) -> np.ndarray:
+        X, prototypes = np.asarray(X, np.float64), np.asarray(prototypes)
+        out = self.shapeless_.predict(X)
+        for prototype, model in self.models_.items():
+            chosen = prototypes == prototype
+            if chosen.any():
+                out[chosen] = model.predict(X[chosen]) if isinstance(model, KernelLogisticRegression) else model
+        return out
+
+    def score(self, X: Any, y: Any, prototypes: Any) -> float:
+        """Accuracy."""
+        return float((self.predict(X, prototypes) == np.asarray(y)).mean())

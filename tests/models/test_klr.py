@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tactile_data.models import KernelLogisticRegression, gaussian_kernel
+from tactile_data.models import KernelLogisticRegression, PrototypeKLR, gaussian_kernel
 
 
 def problem(seed: int, n: int = 40, d: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -75,3 +75,16 @@ def test_bad_arguments_are_refused():
         KernelLogisticRegression(sigma=0).fit(X, y)
     with pytest.raises(ValueError, match="no parameter 'gamma'"):
         KernelLogisticRegression().set_params(gamma=1)
+
+
+def test_one_model_per_prototype_beats_one_for_all_where_the_rule_depends_on_the_shape():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(240, 2))
+    prototypes = np.repeat([0, 1], 120)
+    y = np.where(prototypes == 0, X[:, 0] > 0, X[:, 0] < 0).astype(int)  # the opposite rule per shape
+    train, test = np.arange(240) % 4 != 0, np.arange(240) % 4 == 0
+    shaped = PrototypeKLR(c=0.01, sigma=2.0).fit(X[train], y[train], prototypes[train])
+    assert shaped.score(X[test], y[test], prototypes[test]) > 0.9
+    assert shaped.shapeless_.score(X[test], y[test]) < 0.7  # one model for both shapes cannot tell
+    unseen = shaped.predict(X[:5], np.full(5, 7))  # an unseen prototype: the shapeless model
+    assert (unseen == shaped.shapeless_.predict(X[:5])).all()
