@@ -44,12 +44,12 @@ def cache_folder() -> Path:
 def frames_identity(dataset: Dataset, episode_id: str) -> str:
     """A name for the content of an episode's frames file (see the module's docstring)."""
     path = dataset.root / "frames" / f"{episode_id}.parquet"
-    size = path.stat().st_size
+    stat = path.stat()
+    size = stat.st_size
     manifest = read_manifest(dataset.root.parent, episode_id)
     record = (manifest or {}).get("outputs", {}).get(f"{dataset.root.name}/frames/{episode_id}.parquet")
     if isinstance(record, dict) and record.get("size") == size and isinstance(record.get("sha256"), str):
         return record["sha256"][:24]
-    stat = path.stat()
     return hashlib.sha256(f"{path.resolve()}\0{size}\0{stat.st_mtime_ns}".encode()).hexdigest()[:24]
 
 
@@ -102,17 +102,28 @@ class FrameCache:
             order = np.argsort(rows["t_ns"].to_numpy(), kind="stable")
             heights, widths = rows["height"].to_numpy(), rows["width"].to_numpy()
             images = rows["image"].to_pylist()
-            frames_path, times_path = paths[stream]
-            tmp = frames_path.with_name(f".~{frames_path.name}.{os.getpid()}.tmp")
-            array = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(len(order), self.size, self.size))
+            frames = np.empty((len(order), self.size, self.size), np.uint8)
             for k, i in enumerate(order):
                 image = np.frombuffer(images[i], np.uint8).reshape(int(heights[i]), int(widths[i]))
-                array[k] = image if image.shape == (self.size, self.size) else cv2.resize(
+                frames[k] = image if image.shape == (self.size, self.size) else cv2.resize(
                     image, (self.size, self.size), interpolation=cv2.INTER_AREA)
-            array.flush()
-            del array
-            times_tmp = times_path.with_name(f".~{times_path.name}.{os.getpid()}.tmp")
-            with open(times_tmp, "wb") as file:
-                np.save(file, rows["t_ns"].to_numpy().astype(np.int64)[order])
-            os.replace(times_tmp, times_path)
-            os.replace(tmp, frames_path)  # last: an entry is complete once its frames file exists
+            frames_path, times_path = paths[stream]
+            _save(times_path, rows["t_ns"].to_numpy().astype(np.int64)[order])
+            _save(frames_path, frames)  # last: an entry is complete once its frames file exists
+
+
+def _save(path: Path, array: np.ndarray) -> None:
+    """Writes an ``.npy`` file through a temporary renamed into place (a full disk raises OSError,
+    leaves nothing, and never a half-written entry; a memory map written there would SIGBUS)."""
+    tmp = path.with_name(f".~{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as file:
+            np.save(file, array)
+        os.replace(tmp, path)
+    except BaseException as error:
+        tmp.unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            message = (f"{path}: cannot write the cache ({error.strerror or error}); "
+                       f"${CACHE_VARIABLE} chooses its folder")
+            raise (OSError(error.errno, message) if error.errno else OSError(message)) from None
+        raise

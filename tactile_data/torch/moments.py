@@ -80,8 +80,9 @@ class MomentFeatureDataset(EpisodeDataset):
         ids, names, raw, dropped = self._features(everything["episode_id"].tolist(), joints, cache_dir, progress)
         self.feature_names: list[str] = names
         splits = np.array([self.assignment.get(e) for e in ids], dtype=object)
+        chosen = set(self.rows()["episode_id"])  # the split's labelled episodes (the others reported)
         for reason, dropped_ids in dropped.items():
-            self.exclude(reason, [e for e in dropped_ids if split is None or self.assignment.get(e) == split])
+            self.exclude(reason, [e for e in dropped_ids if e in chosen])
         if "moment_stats" in self.saved:
             stats = self.saved["moment_stats"]
             if stats["names"] != names:
@@ -97,8 +98,7 @@ class MomentFeatureDataset(EpisodeDataset):
             std = train.std(axis=0) if len(train) else np.ones(len(names))
         self.mean, self.std = mean, std
         values = np.where(std > 0, (raw - mean) / np.where(std > 0, std, 1), 0.0) if standardize else raw
-        keep = np.ones(len(ids), bool) if split is None else splits == split
-        self.rows()  # reports the split's unlabelled episodes
+        keep = np.array([e in chosen for e in ids], bool)
         rows = everything.set_index("episode_id").loc[np.array(ids, dtype=object)[keep]]
         self.episode_ids: list[str] = list(rows.index)
         self.features = values[keep].astype(np.float32)
@@ -184,9 +184,10 @@ class MomentFeatureDataset(EpisodeDataset):
             fingertip = is_fingertip(pad.name, meta)
             names += [f"{pad.name}.{m}" for m in (("m00", "m10", "m01") if fingertip else ("m00",))]
             values += pad_moments(pad.values[sample], 1 if fingertip else 0).tolist()
-        wanted = joints or DEFAULT_JOINTS.get(row["source"]) or tuple(joint_names(self.dataset, episode_id))
+        table = self.dataset.arrow("joints", episode_id)
+        wanted = joints or DEFAULT_JOINTS.get(row["source"]) or tuple(joint_names(table))
         for joint in wanted:
-            series = joint_series(self.dataset, episode_id, joint, "position")
+            series = joint_series(table, joint, "position")
             if series is None:
                 return f"without joint {joint}"
             offsets = (series[0] - at).astype(np.float64)  # exact before the cast

@@ -119,8 +119,10 @@ class TaxelSequenceDataset(EpisodeDataset):
             columns = pad.values.shape[2]
             names += [f"{pad.name}[{i // columns},{i % columns}]" for i in np.flatnonzero(exists)]
             channels.append(np.nan_to_num(cells[inside][:, exists], nan=0.0).T)
-        for joint in STRAIN_JOINTS.get(row["source"], ()):
-            series = joint_series(self.dataset, episode_id, joint, "effort")
+        strains = STRAIN_JOINTS.get(row["source"], ())
+        table = self.dataset.arrow("joints", episode_id) if strains else None
+        for joint in strains:
+            series = joint_series(table, joint, "effort")
             if series is None:
                 return f"without the strain of {joint}"
             at = (times[inside] - times[0]).astype(np.float64)

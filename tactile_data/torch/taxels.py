@@ -57,26 +57,24 @@ def pad_grids(dataset: Dataset, episode_id: str) -> tuple[np.ndarray, list[PadGr
     return times, pads
 
 
-def joint_series(dataset: Dataset, episode_id: str, joint: str, column: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """The times and finite values of one joint's ``position``, ``velocity`` or ``effort``
-    (``None`` without them)."""
-    table = dataset.arrow("joints", episode_id)
-    if table is None:
+def joint_series(joints: pa.Table | None, joint: str, column: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The times and finite values of one joint's ``position``, ``velocity`` or ``effort`` in an
+    episode's joints table (``None`` without them)."""
+    if joints is None:
         return None
-    chosen = np.asarray(table["joint"].to_pylist(), dtype=object) == joint
-    values = table[column].to_numpy(zero_copy_only=False).astype(np.float64)[chosen]
-    times = table["t_ns"].to_numpy()[chosen]
+    chosen = np.asarray(joints["joint"].to_pylist(), dtype=object) == joint
+    values = joints[column].to_numpy(zero_copy_only=False).astype(np.float64)[chosen]
+    times = joints["t_ns"].to_numpy()[chosen]
     finite = np.isfinite(values)
     return (times[finite], values[finite]) if finite.any() else None
 
 
-def joint_names(dataset: Dataset, episode_id: str) -> list[str]:
-    """The joints of an episode with a position, in recorded order."""
-    table = dataset.arrow("joints", episode_id)
-    if table is None:
+def joint_names(joints: pa.Table | None) -> list[str]:
+    """The joints with a position, in recorded order."""
+    if joints is None:
         return []
-    positions = table["position"].to_numpy(zero_copy_only=False).astype(np.float64)
-    names = np.asarray(table["joint"].to_pylist(), dtype=object)[np.isfinite(positions)]
+    positions = joints["position"].to_numpy(zero_copy_only=False).astype(np.float64)
+    names = np.asarray(joints["joint"].to_pylist(), dtype=object)[np.isfinite(positions)]
     return list(dict.fromkeys(names.tolist()))
 
 

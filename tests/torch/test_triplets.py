@@ -134,3 +134,21 @@ def test_a_single_frame_stream_is_reported_and_episodes_outside_a_saved_split_to
         TripletDataset(root, split="train", split_file=saved, size=16, progress=False)
     with pytest.warns(UserWarning, match="the test split is empty"):
         assert len(TripletDataset(root, split="test", size=16, progress=False)) == 0  # one object: all train
+
+
+def test_a_full_disk_while_caching_names_the_file_and_leaves_no_entry(root, tmp_path, monkeypatch):
+    import errno
+
+    from tactile_data.torch import cache
+
+    def full(file, array):
+        file.write(b"\x93NUMPY")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with monkeypatch.context() as patched:
+        patched.setattr(cache.np, "save", full)
+        with pytest.raises(OSError, match=r"\.t_ns\.npy: cannot write the cache \(No space left on device\); "
+                                          r"\$TACTILE_DATA_CACHE chooses its folder"):
+            TripletDataset(root, size=16, progress=False)
+    assert list((tmp_path / "cache").iterdir()) == []  # no temporary, no half entry
+    assert len(TripletDataset(root, size=16, progress=False)) == 2  # built once there is room
