@@ -209,7 +209,8 @@ def cmd_annotate(args: argparse.Namespace) -> int:
 
 def cmd_view(args: argparse.Namespace) -> int:
     os.environ.setdefault("RERUN_ANALYTICS", "off")
-    from tactile_data.viewer import Selection, episodes_at, save, show
+    from tactile_data.errors import EpisodeFileError
+    from tactile_data.viewer import NoEpisode, Selection, episodes_at, save, show
 
     selection = Selection(args.episodes or (), args.label or (), args.object or (), args.source or ())
     _locate(args.path)  # an unreadable PATH: exit 2 before anything starts
@@ -217,20 +218,30 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise CliError("--save and --connect exclude each other")
     if args.save is not None and not args.save.parent.is_dir():
         raise CliError(f"{args.save}: its folder {args.save.parent} does not exist")
+    skipped: list[str] = []
+
+    def unreadable(error: EpisodeFileError) -> None:
+        skipped.append(str(error))
+        _warn(f"{error} (skipped)")
+
     with _bar(args, None, "episode", "view") as bar:
         def logged(episode_id: str) -> None:
             bar.update()
 
+        episodes = episodes_at(args.path, selection, on_error=unreadable)
         try:
             if args.save is not None:
-                count = save(episodes_at(args.path, selection), args.save, on_episode=logged)
+                count = save(episodes, args.save, on_episode=logged)
             else:
-                count = show(episodes_at(args.path, selection), connect=args.connect, on_episode=logged)
+                count = show(episodes, connect=args.connect, on_episode=logged)
+        except NoEpisode as error:
+            raise CliError(f"{args.path}: {f'no readable episode ({len(skipped)} skipped)' if skipped else error}"
+                           ) from None
         except ValueError as error:
             raise CliError(f"{args.path}: {error}") from None
     where = f"saved to {args.save} (open it with: rerun {args.save})" if args.save else "sent to the viewer"
-    print(f"{count} episode(s) {where}")
-    return OK
+    print(f"{count} episode(s) {where}" + (f"; {len(skipped)} unreadable, skipped" if skipped else ""))
+    return PROBLEMS if skipped else OK
 
 
 # --- train / eval ----------------------------------------------------------------------------

@@ -7,6 +7,8 @@ An episode's streams are named as CONTRACT §4 says (``tactip_<k>``, ``imu``, ``
 - the Parquet table that holds their rows (``table``; ``None``: the episode row holds them),
 - the MCAP topics and message types (``topics``; ``{stream}`` stands for the stream's name; the
   first topic carries one message per sample),
+- views: topics written beside the first ones for tools that know only standard messages
+  (``views``; never read back: the per-pad ``sensor_msgs/Image`` heat maps of the taxels),
 - whether it is a frame stream (frames are written one at a time, never held whole),
 - for long-form streams, the column that tells the rows of one sample apart (``sample_key``),
 - how its rows become messages and back (:meth:`StreamKind.to_messages`,
@@ -52,6 +54,7 @@ __all__ = [
     "sort_streams",
     "stream_of_topic",
     "table_of_stream",
+    "view_of_topic",
 ]
 
 
@@ -62,9 +65,14 @@ class Topic:
     name: str
     type: str
 
-    def of(self, stream: str) -> str:
-        """The topic's name for one stream."""
-        return self.name.format(stream=stream)
+    def of(self, stream: str, **parts: str) -> str:
+        """The topic's name for one stream (and, for a view, its other ``{parts}``)."""
+        return self.name.format(stream=stream, **parts)
+
+    def matches(self, topic: str) -> bool:
+        """Tells whether a topic is this one, for any stream and parts."""
+        pattern = re.sub(r"\\\{(\w+)\\\}", r"[^/]+", re.escape(self.name))
+        return re.fullmatch(pattern, topic) is not None
 
 
 @dataclass(frozen=True)
@@ -78,6 +86,7 @@ class StreamKind:
     description: str
     frames: bool = False
     sample_key: str | None = None
+    views: tuple[Topic, ...] = ()
 
     def matches(self, stream: str) -> bool:
         """Tells whether a stream name is of this kind."""
@@ -137,6 +146,7 @@ TAXELS = StreamKind(
     "taxels", "taxels", "taxels",
     (Topic("/taxels", "tactile_msgs/msg/TaxelArray"),),
     "tactile pads, long form: one row per pad per sample", sample_key="pad",
+    views=(Topic("/taxels/{pad}/image", "sensor_msgs/msg/Image"),),
 )
 PHASES = StreamKind(
     "phases", "phases", None,
@@ -195,15 +205,20 @@ def table_of_stream(stream: str) -> str:
 
 
 def stream_of_topic(topic: str) -> str | None:
-    """Returns the stream that an MCAP topic belongs to; ``None`` for episode-level topics
-    (``/episode_info``, ``/phases``). A topic of no known kind gives its first name component
-    (a stream of a later version, which this one cannot read)."""
+    """Returns the stream that an MCAP topic belongs to (a view's too); ``None`` for episode-level
+    topics (``/episode_info``, ``/phases``). A topic of no known kind gives its first name
+    component (a stream of a later version, which this one cannot read)."""
     if topic == EPISODE_INFO.name:
         return None
-    kind = _BY_TOPIC.get(topic)
+    kind = _BY_TOPIC.get(topic) or next((k for k in KINDS if view_of_topic(k, topic)), None)
     if kind is not None:
         return None if kind.episode_level else kind.name
     return topic.strip("/").split("/")[0]
+
+
+def view_of_topic(kind: StreamKind, topic: str) -> Topic | None:
+    """Returns the view of a kind that a topic is (``None``: none of its views)."""
+    return next((view for view in kind.views if view.matches(topic)), None)
 
 
 def _order(stream: str) -> tuple[int, int, str]:

@@ -39,6 +39,7 @@ from tactile_data.streams import (
     is_frame_stream,
     stream_of_topic,
     table_of_stream,
+    view_of_topic,
 )
 
 __all__ = ["convert_output", "validate", "validate_dataset", "validate_mcap", "validate_outputs"]
@@ -254,6 +255,8 @@ def _topic_type(topic: str) -> str | None:
             for t in kind.topics_of(stream):
                 if t.name == topic:
                     return t.type
+            if view := view_of_topic(kind, topic):
+                return view.type
     return None
 
 

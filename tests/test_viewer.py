@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import collections
+import os
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -10,6 +14,7 @@ from rerun.chunk import RrdReader
 
 import tactile_data as td
 from tactile_data.cli import main
+from tactile_data.features import pad_moments
 from tactile_data.synth.barrett import synth_barrett_session
 from tactile_data.synth.exo import synth_exo_session
 from torchtools import converted
@@ -72,6 +77,15 @@ def test_barrett_pads_are_heat_maps_of_their_grid_and_strains_are_series(tmp_pat
     assert sorted(strains) == [f"/joints/effort/bh_j{i}2_joint" for i in (1, 2, 3)]
     first = np.frombuffer(bytes(columns[f"/taxels/{taxels['pad'].iloc[-1]}"]["DepthImage:buffer"][-1][0]), np.float32)
     assert first.size == taxels["rows"].iloc[-1] * taxels["cols"].iloc[-1]
+    for pad, grid in taxels.groupby("pad"):  # moment features: 3 for a fingertip, m00 for the palm
+        assert rows[f"/moments/{pad}"] == len(grid)
+        last = np.asarray(columns[f"/moments/{pad}"]["Scalars:scalars"][-1])
+        cells = np.asarray(grid["values"].iloc[-1], np.float64).reshape(grid["rows"].iloc[0], grid["cols"].iloc[0])
+        expected = pad_moments(cells, 0 if pad == "palm" else 1)
+        np.testing.assert_allclose(last, expected, rtol=1e-5)
+    texts = [t for chunk in RrdReader(out).stream(store=store) if chunk.entity_path == "/episode"
+             for [t] in chunk.to_record_batch().to_pydict().get("TextLog:text", [])]
+    assert "hand closed: the moment features are taken here" in texts
 
 
 def test_a_dataset_shows_its_ml_ready_frames(exo, tmp_path):
@@ -102,3 +116,26 @@ def test_filters_and_bad_paths_are_one_line_errors(exo, tmp_path, capsys):
     assert err == [f"error: {exo}: no episode matches the selection",
                    f"error: {tmp_path / 'missing' / 'x.rrd'}: its folder {tmp_path / 'missing'} does not exist"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["one.rrd"]  # nothing left behind
+
+
+def test_an_unreadable_episode_is_skipped_with_a_warning_and_exit_1(exo, tmp_path, capsys):
+    copy = tmp_path / "out"
+    shutil.copytree(exo, copy)
+    damaged = copy / "episodes" / "trial_000.mcap"
+    data = bytearray(damaged.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # a flipped bit in the middle: a CRC no longer matches
+    damaged.write_bytes(bytes(data))
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    orphan, live = tmp_path / f".~td.{dead.pid}.0.tmp", tmp_path / f".~td.{os.getpid()}.999.tmp"
+    orphan.write_bytes(b"left by a killed view"), live.write_bytes(b"being written")
+    out = tmp_path / "rest.rrd"
+    assert main(["view", str(copy), "--save", str(out), "--quiet"]) == 1
+    captured = capsys.readouterr()
+    (warning,) = captured.err.splitlines()
+    assert warning.startswith(f"warning: {damaged}: ") and warning.endswith("(skipped)")
+    assert "1 unreadable, skipped" in captured.out
+    assert [r.recording_id for r in RrdReader(out).recordings()] == ["trial_001"]
+    assert not orphan.exists() and live.exists()  # only a temporary whose writer is gone is removed
+    assert main(["view", str(damaged), "--save", str(tmp_path / "none.rrd")]) == 2
+    assert capsys.readouterr().err.splitlines()[-1] == f"error: {damaged}: no readable episode (1 skipped)"

@@ -5,9 +5,9 @@ line, laid out by a blueprint per source kind.
     save(episodes_at(Path("out")), Path("episodes.rrd"))
 """
 
-from tactile_data.viewer.browse import Selection, episodes_at, recording, save, show
+from tactile_data.viewer.browse import NoEpisode, Selection, episodes_at, recording, save, show
 from tactile_data.viewer.layout import blueprint
 from tactile_data.viewer.record import application_id, log_episode, properties
 
-__all__ = ["Selection", "application_id", "blueprint", "episodes_at", "log_episode", "properties", "recording",
-           "save", "show"]
+__all__ = ["NoEpisode", "Selection", "application_id", "blueprint", "episodes_at", "log_episode", "properties",
+           "recording", "save", "show"]

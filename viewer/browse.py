@@ -10,19 +10,25 @@ import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import rerun as rr
 
 from tactile_data import read_episode
-from tactile_data.atomic import atomic_path
+from tactile_data.atomic import atomic_path, remove_stale_temporaries
 from tactile_data.episode import Episode
+from tactile_data.errors import EpisodeFileError
 from tactile_data.formats.parquet_dataset import open_dataset
 from tactile_data.locate import locate
 from tactile_data.viewer.layout import blueprint
 from tactile_data.viewer.record import application_id, log_episode
 
-__all__ = ["Selection", "episodes_at", "recording", "save", "show"]
+__all__ = ["NoEpisode", "Selection", "episodes_at", "recording", "save", "show"]
+
+
+class NoEpisode(ValueError):
+    """No episode was chosen (or every chosen one was unreadable)."""
 
 
 @dataclass(frozen=True)
@@ -39,25 +45,55 @@ class Selection:
                 and (not self.objects or obj in self.objects) and (not self.sources or source in self.sources))
 
 
-def episodes_at(path: Path, selection: Selection = Selection()) -> Iterator[Episode]:
+def episodes_at(path: Path, selection: Selection = Selection(), *,
+                on_error: Callable[[EpisodeFileError], None] | None = None) -> Iterator[Episode]:
     """The chosen episodes under ``path``: its MCAP episodes, or, with none, its dataset's (whose
-    frames are the ML-ready ones). Episodes are read one at a time, as they are logged.
+    frames are the ML-ready ones). Episodes are read one at a time, every stream of each before
+    it is yielded, so that a damaged file fails before anything of it is logged.
+
+    Args:
+        path: A convert output, an ``episodes/`` folder, one ``.mcap`` or a ``dataset/``.
+        selection: Which episodes.
+        on_error: Told of each episode that cannot be read, which is then skipped (``None``:
+            the error is raised).
 
     Raises:
         NotAnEpisodePath: ``path`` holds no episodes.
+        EpisodeFileError: An episode cannot be read, and no ``on_error`` was given.
     """
     located = locate(path)
     if located.mcaps:
-        for mcap in located.mcaps:
-            episode = read_episode(mcap)
-            if selection.wants(episode.episode_id, episode.label, episode.object, episode.source):
-                yield episode
+        reads: Iterator[Callable[[], Episode | None]] = (partial(_chosen_mcap, mcap, selection)
+                                                          for mcap in located.mcaps)
     elif located.dataset is not None:
         dataset = open_dataset(located.dataset)
-        for row in dataset.episodes.to_dict("records"):
-            label, obj = (None if isinstance(v, float) else v for v in (row["label"], row["object"]))
-            if selection.wants(row["episode_id"], label, obj, row["source"]):
-                yield dataset.episode(row["episode_id"])
+        reads = (partial(dataset.episode, row["episode_id"]) for row in dataset.episodes.to_dict("records")
+                 if selection.wants(row["episode_id"], _text(row["label"]), _text(row["object"]), row["source"]))
+    else:
+        return
+    for read in reads:
+        try:
+            episode = read()
+            if episode is not None:
+                for stream in episode.streams:
+                    episode.stream(stream)
+        except EpisodeFileError as error:
+            if on_error is None:
+                raise
+            on_error(error)
+            continue
+        if episode is not None:
+            yield episode
+
+
+def _text(value: object) -> str | None:
+    """A text cell of the episodes table (``None`` where it is empty: NaN)."""
+    return value if isinstance(value, str) else None
+
+
+def _chosen_mcap(mcap: Path, selection: Selection) -> Episode | None:
+    episode = read_episode(mcap)
+    return episode if selection.wants(episode.episode_id, episode.label, episode.object, episode.source) else None
 
 
 def recording(episode: Episode) -> rr.RecordingStream:
@@ -80,9 +116,10 @@ def save(episodes: Iterable[Episode], out: Path, *, on_episode: Callable[[str], 
     place: a kill leaves no partial file); returns how many.
 
     Raises:
-        ValueError: No episode was chosen.
+        NoEpisode: No episode was chosen.
     """
-    with tempfile.TemporaryDirectory(prefix=".tactile-view-", dir=out.parent) as work:
+    remove_stale_temporaries([out.parent], orphans_only=True)
+    with tempfile.TemporaryDirectory(prefix="tactile-view-") as work:  # the system's: cleared by it after a kill
         parts: list[Path] = []
         for episode in episodes:
             part = Path(work) / f"{len(parts)}.rrd"
@@ -93,10 +130,10 @@ def save(episodes: Iterable[Episode], out: Path, *, on_episode: Callable[[str], 
             parts.append(part)
             on_episode(episode.episode_id)
         if not parts:
-            raise ValueError("no episode matches the selection")
+            raise NoEpisode("no episode matches the selection")
         with atomic_path(out) as tmp:
             if len(parts) == 1:
-                os.replace(parts[0], tmp)
+                shutil.copyfile(parts[0], tmp)  # the system's temporary folder may be another file system
             else:  # the rerun CLI of the same SDK merges the recordings into one file
                 done = subprocess.run([sys.executable, "-m", "rerun", "rrd", "merge", *map(str, parts), "-o", str(tmp)],
                                       capture_output=True, text=True, env={**os.environ, "RERUN_ANALYTICS": "off"})
@@ -138,5 +175,5 @@ def show(episodes: Iterable[Episode], *, connect: str | None = None,
         count += 1
         on_episode(episode.episode_id)
     if not count:
-        raise ValueError("no episode matches the selection")
+        raise NoEpisode("no episode matches the selection")
     return count

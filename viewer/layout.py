@@ -36,6 +36,8 @@ def blueprint(episode: Episode) -> rrb.Blueprint:
         plots.append(rrb.TimeSeriesView(origin="/joints/position_rad", name="joint positions (rad)"))
         if episode.stream("joints")["effort"].abs().max() > 0:  # Barrett's strain gauges
             plots.append(rrb.TimeSeriesView(origin="/joints/effort", name="joint efforts (strains)"))
+    if "taxels" in streams:
+        plots.append(rrb.TimeSeriesView(origin="/moments", name="pad moments (m00, m10, m01)"))
     bottom: list[rrb.View] = [rrb.StateTimelineView(origin="/phases", name="phases")] if "phases" in streams else []
     bottom.append(rrb.TextLogView(origin="/episode", name="episode"))
     pads = [_pads(episode)] if "taxels" in streams else []

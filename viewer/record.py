@@ -3,7 +3,8 @@ with ``send_columns``.
 
 Entity paths start with the stream names of CONTRACT §4: ``/tactip_<k>/image``, ``/imu/...``,
 ``/displacement/...``, ``/joints/position_rad/<joint>`` and ``/joints/effort/<joint>``,
-``/taxels/<pad>``, ``/phases``; ``/episode`` is the text log. Three time lines: ``time`` (the
+``/taxels/<pad>`` (and its moment features, ``/moments/<pad>``), ``/phases``; ``/episode`` is
+the text log. Three time lines: ``time`` (the
 sample time), ``episode_time`` (from the episode's first sample) and ``frame`` (the index of camera
 0's latest frame; only with cameras).
 """
@@ -18,6 +19,7 @@ import pandas as pd
 import rerun as rr
 
 from tactile_data.episode import Episode
+from tactile_data.features import is_fingertip, moment_names, pad_moments
 from tactile_data.streams import is_frame_stream
 
 __all__ = ["IMU_SERIES", "application_id", "log_episode", "properties"]
@@ -116,8 +118,10 @@ def _range(values: pd.Series) -> tuple[float, float]:
     return 0.0, float(max(finite.max(initial=0.0), 1e-9))
 
 
-def _taxels(rec: rr.RecordingStream, taxels: pd.DataFrame, clock: _Clock) -> None:
-    for pad, rows in taxels.groupby("pad", sort=False):
+def _taxels(rec: rr.RecordingStream, episode: Episode, clock: _Clock) -> None:
+    """Each pad as a heat map of its grid and its moment features (Hyttinen et al.) as series;
+    the hand's closing, where the features are taken, as a text log line."""
+    for pad, rows in episode.stream("taxels").groupby("pad", sort=False):
         height, width = int(rows["rows"].iloc[0]), int(rows["cols"].iloc[0])
         path = f"taxels/{pad}"
         rec.log(path, rr.DepthImage.from_fields(
@@ -125,6 +129,15 @@ def _taxels(rec: rr.RecordingStream, taxels: pd.DataFrame, clock: _Clock) -> Non
             colormap="turbo", meter=1.0, depth_range=_range(rows["values"])), static=True)
         buffers = [np.ascontiguousarray(v, np.float32).view(np.uint8) for v in rows["values"]]  # raw F32 bytes
         rec.send_columns(path, indexes=clock.at(rows["t_ns"]), columns=rr.DepthImage.columns(buffer=buffers))
+        if all(b.size == 4 * height * width for b in buffers):  # a pad whose values fill its grid
+            grids = np.stack([b.view(np.float32) for b in buffers]).reshape(-1, height, width)
+            fingertip = is_fingertip(str(pad), episode.meta)
+            _series(rec, f"moments/{pad}", clock, rows["t_ns"], pad_moments(grids, 1 if fingertip else 0),
+                    tuple(f"{pad}.{m}" for m in moment_names(fingertip)))
+    closed = episode.meta.get("closed_ns")
+    if isinstance(closed, int):
+        rec.send_columns("episode", indexes=clock.at([closed]), columns=rr.TextLog.columns(
+            text=["hand closed: the moment features are taken here"], level=["INFO"]))
 
 
 def _phases(rec: rr.RecordingStream, episode: Episode, clock: _Clock) -> None:
@@ -177,7 +190,7 @@ def log_episode(rec: rr.RecordingStream, episode: Episode) -> None:
         elif name == "joints":
             _joints(rec, episode.stream(name), clock)
         elif name == "taxels":
-            _taxels(rec, episode.stream(name), clock)
+            _taxels(rec, episode, clock)
         else:  # displacement and any other wide stream of numbers
             frame = episode.stream(name)
             for column in frame.columns.drop("t_ns"):

@@ -33,7 +33,7 @@ from tactile_data.errors import EpisodeFileError, reading
 from tactile_data.formats.episode_record import episode_fields, from_fields
 from tactile_data.ros.messages import Message, episode_messages
 from tactile_data.ros.typestore import msgdef, typestore
-from tactile_data.streams import EPISODE_INFO, PHASES, find_kind, sort_streams, stream_of_topic
+from tactile_data.streams import EPISODE_INFO, PHASES, find_kind, sort_streams, stream_of_topic, view_of_topic
 
 __all__ = [
     "MCAP_ERRORS",
@@ -218,7 +218,9 @@ def read_mcap_episode(path: Path) -> Episode:
         topics: dict[str, list[str]] = defaultdict(list)
         for channel in (summary.channels.values() if summary else []):
             if (stream := stream_of_topic(channel.topic)) is not None:
-                topics[stream].append(channel.topic)
+                kind = find_kind(stream)
+                if kind is None or view_of_topic(kind, channel.topic) is None:  # views are not read back
+                    topics[stream].append(channel.topic)
         sources = {stream: _loader(path, stream, topics[stream]) for stream in sort_streams(topics)}
         return from_fields(fields, sources=sources)
 

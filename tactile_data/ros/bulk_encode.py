@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Template", "joint_state_template", "taxel_array_template"]
+__all__ = ["Template", "float_image_template", "joint_state_template", "taxel_array_template"]
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
 
@@ -43,7 +43,7 @@ class Template:
 
     def uint(self, value: int, size: int) -> None:
         self._align(size)
-        self.data += struct.pack("<H" if size == 2 else "<I", value)
+        self.data += struct.pack({1: "<B", 2: "<H", 4: "<I"}[size], value)
 
     def string(self, text: str) -> None:
         encoded = text.encode() + b"\0"
@@ -56,6 +56,14 @@ class Template:
         kind = np.dtype(dtype)
         if count:
             self._align(kind.itemsize)
+            self.slots[name] = (len(self.data), kind, count)
+            self.data += bytes(kind.itemsize * count)
+
+    def blob(self, name: str, dtype: str, count: int) -> None:
+        """A ``uint8[]`` holding ``count`` numbers (its length in bytes, then their bytes)."""
+        kind = np.dtype(dtype)
+        self.uint(kind.itemsize * count, 4)  # a byte sequence needs no alignment: the numbers follow
+        if count:
             self.slots[name] = (len(self.data), kind, count)
             self.data += bytes(kind.itemsize * count)
 
@@ -96,4 +104,18 @@ def taxel_array_template(frame_id: str, pads: Sequence[tuple[str, int, int, int]
         template.uint(rows, 2)
         template.uint(cols, 2)
         template.array(f"values{k}", "<f4", count)
+    return template
+
+
+def float_image_template(frame_id: str, rows: int, cols: int) -> Template:
+    """``sensor_msgs/msg/Image`` of ``rows`` × ``cols`` ``32FC1`` pixels (little endian), the
+    slot ``pixels``."""
+    template = Template()
+    template.header(frame_id)
+    template.uint(rows, 4)
+    template.uint(cols, 4)
+    template.string("32FC1")
+    template.uint(0, 1)  # is_bigendian
+    template.uint(4 * cols, 4)  # step
+    template.blob("pixels", "<f4", rows * cols)
     return template

@@ -11,6 +11,7 @@ and come back as NaN.
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
@@ -18,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.episode import Episode, Frame
-from tactile_data.ros.bulk_encode import joint_state_template, taxel_array_template
+from tactile_data.ros.bulk_encode import float_image_template, joint_state_template, taxel_array_template
 from tactile_data.ros.typestore import typestore
 from tactile_data.streams import DISPLACEMENT, EPISODE_INFO, FRAMES, IMU, JOINTS, KINDS, PHASES, TAXELS
 
@@ -31,6 +32,7 @@ __all__ = [
     "frame_message",
     "frames_from_messages",
     "ns_of",
+    "pad_image_topic",
     "phase_messages",
     "sample_starts",
     "time_of",
@@ -255,8 +257,22 @@ def _joints_from_messages(stream: str, messages: dict[str, list[Any]], sequences
     }))
 
 
+def pad_image_topic(pad: str) -> str:
+    """The topic of a pad's heat map (``/taxels/<pad>/image``); characters that a ROS name
+    cannot hold become ``_``."""
+    name = re.sub(r"[^A-Za-z0-9_]", "_", pad)
+    return TAXELS.views[0].of(TAXELS.name, pad=name if name[:1].isalpha() else f"pad_{name}")
+
+
+def _has_image(rows: int, cols: int, count: int) -> bool:
+    """A pad whose values fill its grid (row-major, rows × cols) is drawn as an image too."""
+    return count > 0 and rows * cols == count
+
+
 def _taxel_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Message]:
+    """``TaxelArray`` messages, each followed by its pads' ``32FC1`` images."""
     (topic,) = TAXELS.topics_of(stream)
+    image = TAXELS.views[0].type
     t = df["t_ns"].to_numpy(np.int64)
     values = df["values"].tolist()
     counts = np.fromiter(map(len, values), np.int64, len(values))
@@ -264,20 +280,31 @@ def _taxel_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Me
     names, rows_, cols_ = (df[c].to_numpy() for c in ("pad", "rows", "cols"))
     layout = _layout(starts, [names, rows_, cols_, counts])
     if layout is not None:
-        template = taxel_array_template(frame_id, [(str(n), int(r), int(c), int(k)) for n, r, c, k in layout])
+        grids = [(str(n), int(r), int(c), int(k)) for n, r, c, k in layout]
+        template = taxel_array_template(frame_id, grids)
         flat = np.concatenate(values).reshape(len(starts), -1) if len(values) else np.zeros((0, 0))
-        ends = np.cumsum(layout[:, 3].astype(np.int64))
-        arrays = {f"values{k}": flat[:, end - count:end] for k, (count, end) in enumerate(zip(layout[:, 3], ends))}
-        yield from (Message(ts, topic.name, topic.type, raw)
-                    for ts, raw in zip(t[starts].tolist(), template.fill(t[starts], arrays)))
+        ends = np.cumsum([count for *_, count in grids], dtype=np.int64)
+        arrays = [flat[:, end - count:end] for (*_, count), end in zip(grids, ends)]
+        stamps = t[starts]
+        columns = [(topic.name, topic.type, template.fill(stamps, {f"values{k}": a for k, a in enumerate(arrays)}))]
+        columns += [(pad_image_topic(name), image,
+                     float_image_template(frame_id, rows, cols).fill(stamps, {"pixels": a}))
+                    for (name, rows, cols, count), a in zip(grids, arrays) if _has_image(rows, cols, count)]
+        for i, ts in enumerate(stamps.tolist()):
+            yield from (Message(ts, name, type_, data[i]) for name, type_, data in columns)
         return
     types = _types()
-    array, pad = types[topic.type], types["tactile_msgs/msg/TaxelPad"]
+    array, pad, picture = types[topic.type], types["tactile_msgs/msg/TaxelPad"], types[image]
     for rows in _slices(starts, len(t)):
         ts = int(t[rows.start])
         pads = [pad(name=names[i], rows=int(rows_[i]), cols=int(cols_[i]), values=np.asarray(values[i], np.float32))
                 for i in range(rows.start, rows.stop)]
         yield Message(ts, topic.name, topic.type, array(header=_header(ts, frame_id), pads=pads))
+        for p in pads:
+            if _has_image(p.rows, p.cols, len(p.values)):
+                yield Message(ts, pad_image_topic(p.name), image, picture(
+                    header=_header(ts, frame_id), height=p.rows, width=p.cols, encoding="32FC1", is_bigendian=0,
+                    step=4 * p.cols, data=p.values.astype("<f4").view(np.uint8)))
 
 
 def _taxels_from_messages(stream: str, messages: dict[str, list[Any]], sequences: dict[str, list[int]]

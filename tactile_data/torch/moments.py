@@ -13,10 +13,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from tactile_data.features import is_fingertip, moment_names, pad_moments
 from tactile_data.torch.base import LABEL_VALUES, EpisodeDataset
 from tactile_data.torch.cache import cache_folder
 from tactile_data.torch.splits import Split, groups_of
-from tactile_data.torch.taxels import is_fingertip, joint_names, joint_series, pad_grids
+from tactile_data.torch.taxels import joint_names, joint_series, pad_grids
 
 __all__ = ["DEFAULT_JOINTS", "MomentFeatureDataset", "pad_moments"]
 
@@ -28,26 +29,6 @@ DEFAULT_JOINTS = {
     "barrett": ("bh_j11_joint", "bh_j12_joint", "bh_j22_joint", "bh_j32_joint"),
 }
 FORMAT = "1"
-
-
-def pad_moments(grid: np.ndarray, order: int) -> np.ndarray:
-    """Moments m_pq = sum_a sum_b a^p b^q f(a, b) of pad grids, a = the cell's row and b its column
-    (origin at cell (0, 0)); NaN cells (no cell there) count 0.
-
-    Args:
-        grid: ``[..., rows, cols]``.
-        order: 0 gives ``[m00]``, 1 gives ``[m00, m10, m01]``.
-
-    Returns:
-        ``[..., 1]`` or ``[..., 3]``.
-    """
-    f = np.nan_to_num(np.asarray(grid, np.float64), nan=0.0)
-    m00 = f.sum(axis=(-2, -1))
-    if order == 0:
-        return m00[..., None]
-    a = np.arange(f.shape[-2], dtype=np.float64)[:, None]
-    b = np.arange(f.shape[-1], dtype=np.float64)[None, :]
-    return np.stack([m00, (a * f).sum(axis=(-2, -1)), (b * f).sum(axis=(-2, -1))], axis=-1)
 
 
 class MomentFeatureDataset(EpisodeDataset):
@@ -182,7 +163,7 @@ class MomentFeatureDataset(EpisodeDataset):
         names, values = [], []
         for pad in pads:
             fingertip = is_fingertip(pad.name, meta)
-            names += [f"{pad.name}.{m}" for m in (("m00", "m10", "m01") if fingertip else ("m00",))]
+            names += [f"{pad.name}.{m}" for m in moment_names(fingertip)]
             values += pad_moments(pad.values[sample], 1 if fingertip else 0).tolist()
         table = self.dataset.arrow("joints", episode_id)
         wanted = joints or DEFAULT_JOINTS.get(row["source"]) or tuple(joint_names(table))

@@ -12,9 +12,10 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
+from tactile_data.features import is_fingertip
 from tactile_data.torch.base import LABEL_VALUES, EpisodeDataset
 from tactile_data.torch.splits import Split
-from tactile_data.torch.taxels import is_fingertip, joint_series, pad_grids
+from tactile_data.torch.taxels import joint_series, pad_grids
 
 __all__ = ["DEFAULT_LENGTH", "STRAIN_JOINTS", "TaxelSequenceDataset", "resize_time"]
 

@@ -4,14 +4,13 @@ moment and sequence datasets read thousands of small episodes)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
 from tactile_data.formats.parquet_dataset import Dataset
 
-__all__ = ["PadGrids", "is_fingertip", "joint_names", "joint_series", "pad_grids"]
+__all__ = ["PadGrids", "joint_names", "joint_series", "pad_grids"]
 
 
 @dataclass(frozen=True)
@@ -76,12 +75,3 @@ def joint_names(joints: pa.Table | None) -> list[str]:
     positions = joints["position"].to_numpy(zero_copy_only=False).astype(np.float64)
     names = np.asarray(joints["joint"].to_pylist(), dtype=object)[np.isfinite(positions)]
     return list(dict.fromkeys(names.tolist()))
-
-
-def is_fingertip(pad: str, meta: dict[str, Any]) -> bool:
-    """Whether a pad is a fingertip: as ``meta["pads"]`` (Robotiq's pads.json) says, else every
-    pad but those named ``palm...`` (Barrett's finger pads, BioTac fingertips)."""
-    for entry in meta.get("pads") or []:
-        if isinstance(entry, dict) and entry.get("name") == pad and "fingertip" in entry:
-            return bool(entry["fingertip"])
-    return not pad.startswith("palm")

@@ -63,6 +63,7 @@ def test_topics_map_back_to_their_streams():
             assert stream_of_topic(topic.name) == (None if kind.episode_level else stream)
     assert stream_of_topic("/episode_info") is None
     assert stream_of_topic("/tactip_12/image") == "tactip_12"
+    assert stream_of_topic("/taxels/f1/image") == "taxels"  # a view
 
 
 def test_one_order_of_streams():
@@ -208,6 +209,38 @@ def test_streams_without_a_source_frame_id_use_their_names(tmp_path, episode):
     frame_ids = {topic: m.header.frame_id for _, topic, m in all_messages(mcap_path_of(tmp_path, episode.episode_id))}
     assert frame_ids == {"/episode_info": "episode_info", "/phases": "phases", "/imu": "imu", "/imu/aux": "imu",
                          "/displacement": "displacement", "/tactip_0/image": "tactip_0", "/tactip_1/image": "tactip_1"}
+
+
+def pad_rows(t_ns: list[int], pads: list[tuple[str, int, int, list[float]]]) -> pd.DataFrame:
+    return pd.DataFrame([(t, name, rows, cols, np.array(v, np.float32)) for t in t_ns for name, rows, cols, v in pads],
+                        columns=["t_ns", "pad", "rows", "cols", "values"]).astype({"rows": np.int16, "cols": np.int16})
+
+
+@pytest.mark.parametrize("varying", [False, True], ids=["one-layout", "layout-changes"])
+def test_each_pad_is_also_a_32fc1_image_that_is_not_read_back(tmp_path, varying):
+    nan = float("nan")
+    pads = [("f1", 2, 3, [0, 1, 2, 3, 4, 5]), ("palm pad", 2, 2, [nan, 1, 2, nan]), ("strip", 0, 0, [7, 8])]
+    taxels = pad_rows([T0, T0 + 10_000_000], pads)
+    if varying:  # a later sample without the palm: no single layout, each message built on its own
+        taxels = pd.concat([taxels, pad_rows([T0 + 20_000_000], pads[:1])], ignore_index=True)
+    episode = Episode(episode_id="hand", source="barrett", sources={"taxels": taxels})
+    write_episode(episode, tmp_path, ["mcap"])
+    path = mcap_path_of(tmp_path, "hand")
+    images: dict[str, list] = {}
+    for _, topic, m in all_messages(path):
+        if topic.endswith("/image"):
+            images.setdefault(topic, []).append(m)
+    # a pad that does not fill its grid has no image; a name that a ROS topic cannot hold is mended
+    assert sorted(images) == ["/taxels/f1/image", "/taxels/palm_pad/image"]
+    assert len(images["/taxels/f1/image"]) == 3 if varying else 2
+    for topic, (_, rows, cols, values) in (("/taxels/f1/image", pads[0]), ("/taxels/palm_pad/image", pads[1])):
+        for m in images[topic]:
+            assert (m.height, m.width, m.encoding, m.step, m.is_bigendian) == (rows, cols, "32FC1", 4 * cols, 0)
+            np.testing.assert_array_equal(m.data.view("<f4"), np.array(values, np.float32))  # NaN where no cell
+    assert validate_mcap(path) == []
+    back = td.read_episode(path)
+    assert back.streams == ["taxels"]
+    pd.testing.assert_frame_equal(back.stream("taxels"), taxels, check_dtype=False)
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tactile_data.ros.bulk_encode import joint_state_template, taxel_array_template
+from tactile_data.ros.bulk_encode import float_image_template, joint_state_template, taxel_array_template
 from tactile_data.ros.typestore import typestore
 
 names = st.text(st.characters(codec="utf-8", exclude_characters="\0"), max_size=12)
@@ -48,3 +48,17 @@ def test_taxel_arrays(frame_id, pads, t_ns, seed):
             types["tactile_msgs/msg/TaxelPad"](name=n, rows=r, cols=c, values=values[k][i])
             for k, (n, r, c, _) in enumerate(pads)])
         assert bulk[i] == bytes(store.serialize_cdr(msg, "tactile_msgs/msg/TaxelArray"))
+
+
+@settings(max_examples=60, deadline=None)
+@given(frame_id=names, rows=st.integers(0, 9), cols=st.integers(0, 9), t_ns=times, seed=st.integers(0, 2**31))
+def test_float_images(frame_id, rows, cols, t_ns, seed):
+    pixels = np.random.default_rng(seed).normal(size=(len(t_ns), rows * cols)).astype(np.float32)
+    pixels[:, ::3] = np.nan  # cells a pad lacks
+    bulk = float_image_template(frame_id, rows, cols).fill(np.array(t_ns), {"pixels": pixels})
+    store = typestore()
+    for i, t in enumerate(t_ns):
+        msg = store.types["sensor_msgs/msg/Image"](
+            header=header(t, frame_id), height=rows, width=cols, encoding="32FC1", is_bigendian=0, step=4 * cols,
+            data=pixels[i].view(np.uint8))
+        assert bulk[i] == bytes(store.serialize_cdr(msg, "sensor_msgs/msg/Image"))

@@ -1,0 +1,45 @@
+"""Hyttinen et al.'s tactile features, in numpy (no torch): image moments of a pad's grid, and
+which pads are fingertips (moments of order 1) or not (order 0). Used by
+:class:`~tactile_data.torch.MomentFeatureDataset` and drawn by the viewer."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["is_fingertip", "moment_names", "pad_moments"]
+
+
+def pad_moments(grid: np.ndarray, order: int) -> np.ndarray:
+    """Moments m_pq = sum_a sum_b a^p b^q f(a, b) of pad grids, a = the cell's row and b its column
+    (origin at cell (0, 0)); NaN cells (no cell there) count 0.
+
+    Args:
+        grid: ``[..., rows, cols]``.
+        order: 0 gives ``[m00]``, 1 gives ``[m00, m10, m01]``.
+
+    Returns:
+        ``[..., 1]`` or ``[..., 3]``.
+    """
+    f = np.nan_to_num(np.asarray(grid, np.float64), nan=0.0)
+    m00 = f.sum(axis=(-2, -1))
+    if order == 0:
+        return m00[..., None]
+    a = np.arange(f.shape[-2], dtype=np.float64)[:, None]
+    b = np.arange(f.shape[-1], dtype=np.float64)[None, :]
+    return np.stack([m00, (a * f).sum(axis=(-2, -1)), (b * f).sum(axis=(-2, -1))], axis=-1)
+
+
+def moment_names(fingertip: bool) -> tuple[str, ...]:
+    """The moments of a pad's features: m00, m10, m01 for a fingertip, m00 for the others."""
+    return ("m00", "m10", "m01") if fingertip else ("m00",)
+
+
+def is_fingertip(pad: str, meta: dict[str, Any]) -> bool:
+    """Whether a pad is a fingertip: as ``meta["pads"]`` (Robotiq's pads.json) says, else every
+    pad but those named ``palm...`` (Barrett's finger pads, BioTac fingertips)."""
+    for entry in meta.get("pads") or []:
+        if isinstance(entry, dict) and entry.get("name") == pad and "fingertip" in entry:
+            return bool(entry["fingertip"])
+    return not pad.startswith("palm")
