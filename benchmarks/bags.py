@@ -4,8 +4,10 @@ The baseline opens the same bag with ``rosbags.highlevel.AnyReader`` and deseria
 message once, doing nothing else. Measured against it: the ingest (the Barrett converter reading,
 checking, assessing and segmenting into an episode, with nothing written) and the full
 conversion (``tactile_data.convert.convert``: source detection, input hashing, that ingest, MCAP
-and Parquet). Target: at most 1.5x. The three are measured in turn, ``--repeats`` times, and the
-best of each is kept, so that a slow moment of a noisy machine does not fall on one of them only.
+and Parquet; the MCAP file holds a pad image per taxel sample besides, 3x the bag's messages).
+Target: at most 1.5x (missed since the pad images: about 2.2x). The three are measured in turn,
+``--repeats`` times, and the best of each is kept, so that a slow moment of a noisy machine does
+not fall on one of them only.
 
     python benchmarks/bags.py [--messages N] [--storage ros1|ros2|mcap]
 """

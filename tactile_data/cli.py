@@ -244,6 +244,33 @@ def cmd_view(args: argparse.Namespace) -> int:
     return PROBLEMS if skipped else OK
 
 
+# --- record ----------------------------------------------------------------------------------
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from tactile_data.recorders import RecordError, TrialRecorder, TrialSetup, parse_port, record_trial
+
+    try:
+        setup = TrialSetup(
+            session=args.session, trial=args.trial, cameras=args.camera or (),
+            imu=parse_port(args.imu, 115200) if args.imu else None, imu_rate_hz=args.imu_rate,
+            configure_imu=not args.no_imu_config,
+            displacement=parse_port(args.displacement, 9600) if args.displacement else None,
+            **({"displacement_line": args.displacement_format} if args.displacement_format else {}),
+            object=args.object, label=args.label, operator=args.operator,
+        )
+        setup.check()
+        recorder = TrialRecorder(setup)
+        failures = record_trial(recorder, args.duration)
+    except (RecordError, ValueError) as error:
+        raise CliError(str(error)) from None
+    print(recorder.status())
+    for source, failure in failures.items():
+        _warn(f"{source}: {failure} (the other sources recorded on)")
+    print(f"recorded {recorder.folder}" + (f"; {len(failures)} source(s) failed" if failures else "")
+          + f" (convert it with: tactile-data convert {recorder.folder} OUT)")
+    return PROBLEMS if failures else OK
+
+
 # --- train / eval ----------------------------------------------------------------------------
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -418,6 +445,33 @@ def build_parser() -> argparse.ArgumentParser:
                 "({episode_id: {phase: [start_ns, end_ns]}}) or CSV (episode_id,phase,start_ns,end_ns) file.")
     p.add_argument("path", type=Path, metavar="PATH")
     p.add_argument("--from", dest="from_file", type=Path, metavar="FILE", help="manual phases to apply")
+
+    p = command("record", cmd_record, "record a trial live from cameras and serial sensors",
+                "Record one exoskeleton trial into SESSION/NAME in the raw layout that convert reads: each "
+                "camera as Motion JPEG in Matroska with its frame log, the WitMotion IMU's raw bytes with their "
+                "arrival log, the displacement sensor's readings; every source in its own thread on one host "
+                "clock. trial.json says interrupted until a clean stop; files are fsynced every 0.5 s, so a "
+                "kill, a pulled cable or a full disk loses at most the last second. Without --duration, keys "
+                "start (Enter), mark phases (a, g, l) and stop (Enter); the label is asked at the end.")
+    p.add_argument("session", type=Path, metavar="SESSION")
+    p.add_argument("--trial", required=True, metavar="NAME", help="the trial folder to create in SESSION")
+    p.add_argument("--camera", action="append", metavar="SRC",
+                   help="a camera index, device path or video file (replayed in real time); repeat for tactip_1")
+    p.add_argument("--imu", metavar="PORT[@BAUD]", help="the WitMotion IMU's serial port (default baud 115200)")
+    p.add_argument("--imu-rate", type=float, default=100.0, metavar="HZ",
+                   help="the IMU output rate set with its vendor commands (default: 100)")
+    p.add_argument("--no-imu-config", action="store_true",
+                   help="send the IMU no configuration commands (record it as it is set up)")
+    p.add_argument("--displacement", metavar="PORT[@BAUD]",
+                   help="the displacement sensor's serial port (default baud 9600): one reading per line")
+    p.add_argument("--displacement-format", metavar="REGEX",
+                   help="a regular expression whose first group is the reading in mm (default: a number, "
+                   "optionally followed by mm)")
+    p.add_argument("--object", help="the object grasped")
+    p.add_argument("--label", choices=["stable", "unstable"], help="the outcome (else asked at the end)")
+    p.add_argument("--operator", help="who recorded it")
+    p.add_argument("--duration", type=float, metavar="S", help="record unattended for S seconds (no keyboard)")
+    p.add_argument("--format", choices=["raw"], default="raw", help="what to write (default: the raw layout)")
 
     p = command("view", cmd_view, "browse episodes in Rerun",
                 "Open episodes in the Rerun viewer: one recording per episode (recording id = episode id), "

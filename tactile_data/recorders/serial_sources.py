@@ -1,0 +1,215 @@
+"""The serial sources: the WitMotion IMU (raw bytes and their arrival log) and the displacement
+sensor (one reading per line), through pyserial.
+
+Bytes are stamped when they arrive (the host clock of :class:`~.source.HostClock`), so each read
+is one row of ``imu.bin.times.csv``: the offset of the last byte read and its arrival time. A port
+that vanishes (a pulled cable) ends its source with a one-line failure; the others record on.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+from tactile_data.converters.witmotion_packets import (
+    ACCEL,
+    ANGLE,
+    GYRO,
+    HEADER,
+    KNOWN_TYPES,
+    MAG,
+    PACKET_SIZE,
+    QUAT,
+    TIME,
+    checksum_ok,
+)
+from tactile_data.recorders.journal import Journal
+from tactile_data.recorders.source import HostClock, Source
+
+__all__ = [
+    "DEFAULT_LINE", "DisplacementSource", "PacketCounter", "WitMotionSource", "configuration", "open_port",
+    "parse_line",
+]
+
+READ_TIMEOUT_S = 0.05  # how often a quiet port looks whether it should stop
+COMMAND_GAP_S = 0.1  # the IMU's pause between configuration commands
+# WitMotion's return rates (register 0x03, RRATE) and output content bits (register 0x02, RSW).
+RATE_CODES = {0.2: 0x01, 0.5: 0x02, 1: 0x03, 2: 0x04, 5: 0x05, 10: 0x06, 20: 0x07, 50: 0x08, 100: 0x09, 200: 0x0B}
+CONTENT_BITS = {TIME: 0, ACCEL: 1, GYRO: 2, ANGLE: 3, MAG: 4, QUAT: 9}
+UNLOCK = bytes.fromhex("FFAA6988B5")
+# A displacement line: a number in mm, optionally followed by "mm"; a regex of one group replaces it.
+DEFAULT_LINE = r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(?:mm)?\s*$"
+
+
+def _command(register: int, value: int) -> bytes:
+    return bytes([0xFF, 0xAA, register, value & 0xFF, value >> 8])
+
+
+def configuration(rate_hz: float) -> list[bytes]:
+    """The vendor commands that set a BWT901CL's output: unlock, content (time, acceleration,
+    angular rate, angles, magnetometer, quaternion), return rate, save.
+
+    Raises:
+        ValueError: The IMU has no such rate.
+    """
+    if rate_hz not in RATE_CODES:
+        raise ValueError(f"the IMU's rates are {', '.join(f'{r:g}' for r in RATE_CODES)} Hz, not {rate_hz:g}")
+    content = sum(1 << bit for bit in CONTENT_BITS.values())
+    return [UNLOCK, _command(0x02, content), _command(0x03, RATE_CODES[rate_hz]), _command(0x00, 0)]
+
+
+def open_port(port: str, baud: int) -> Any:
+    """Opens a serial port (a device path, or a pyserial URL) for reading with a short timeout.
+
+    Raises:
+        OSError: It cannot be opened (one line naming it).
+    """
+    try:
+        import serial
+    except ImportError:
+        raise OSError("serial ports need pyserial: pip install 'tactile-data[record]'") from None
+    try:
+        return serial.serial_for_url(port, baudrate=baud, timeout=READ_TIMEOUT_S)
+    except (serial.SerialException, ValueError) as error:
+        raise OSError(f"{port}: cannot open the serial port ({error})") from None
+
+
+class _SerialSource(Source):
+    """A source reading a serial port until stopped, each read stamped on arrival."""
+
+    def __init__(self, name: str, clock: HostClock, port: str, baud: int) -> None:
+        super().__init__(name, clock)
+        self.port, self.baud = port, baud
+        self._serial: Any = None
+
+    def record(self) -> None:
+        import serial
+
+        self._serial = open_port(self.port, self.baud)
+        self.prepare(self._serial)
+        while not self.stopping:
+            try:
+                data = self._serial.read(max(1, self._serial.in_waiting))
+            except (serial.SerialException, OSError) as error:
+                raise OSError(f"{self.port}: the serial port vanished ({error})") from None
+            if data:
+                self.received(data, self.clock.now())
+
+    def prepare(self, port: Any) -> None:
+        """Called once the port is open, before reading; drops what waited for the port to open."""
+        port.reset_input_buffer()
+
+    def received(self, data: bytes, t_ns: int) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        if self._serial is not None:
+            self._serial.close()
+
+
+class PacketCounter:
+    """Counts WitMotion packets as bytes arrive, for the status line: update cycles (an
+    acceleration packet each) and packets of a known type whose checksum fails."""
+
+    def __init__(self) -> None:
+        self._carry = b""
+        self.cycles = 0
+        self.bad = 0
+
+    def feed(self, data: bytes) -> None:
+        buffer, at = self._carry + data, 0
+        while True:
+            start = buffer.find(HEADER, at)
+            if start < 0 or start + PACKET_SIZE > len(buffer):  # keep a packet cut short for the next read
+                self._carry = buffer[start:] if start >= 0 else b""
+                return
+            if checksum_ok(buffer, start):
+                self.cycles += buffer[start + 1] == ACCEL
+                at = start + PACKET_SIZE
+            else:
+                self.bad += buffer[start + 1] in KNOWN_TYPES
+                at = start + 1
+
+
+class WitMotionSource(_SerialSource):
+    """The IMU: configured with the vendor commands (unless ``configure`` is false), its bytes
+    appended to ``imu.bin`` as they come, with their arrival in ``imu.bin.times.csv``."""
+
+    def __init__(self, folder: Path, clock: HostClock, port: str, baud: int = 115200, *, rate_hz: float = 100.0,
+                 configure: bool = True) -> None:
+        super().__init__("imu", clock, port, baud)
+        self.rate_hz, self.configure = rate_hz, configure
+        self.commands = configuration(rate_hz) if configure else []
+        self.data = Journal(folder / "imu.bin")
+        self.times = Journal(folder / "imu.bin.times.csv", b"offset,t_ns\n")
+        self.counter = PacketCounter()
+
+    def prepare(self, port: Any) -> None:
+        for command in self.commands:
+            port.write(command)
+            port.flush()
+            time.sleep(COMMAND_GAP_S)
+        port.reset_input_buffer()  # bytes that waited for the port to open have no arrival time
+
+    def received(self, data: bytes, t_ns: int) -> None:
+        offset = self.data.append(data)
+        self.times.append(f"{offset + len(data) - 1},{t_ns}\n".encode())  # the last byte read arrived now
+        before = self.counter.cycles
+        self.counter.feed(data)
+        self.stats.stored(t_ns, self.counter.cycles - before)
+        self.stats.dropped = self.counter.bad
+        self.data.sync_if_due()  # the data first: the arrival log never runs ahead of it on disk
+        self.times.sync_if_due()
+
+    def close(self) -> None:
+        super().close()
+        self.data.close()
+        self.times.close()
+
+
+def parse_line(line: bytes, pattern: re.Pattern[str]) -> float | None:
+    """The reading of one displacement line (its first group, in mm), ``None`` for a line that
+    is not one (not text, no match, not a finite number)."""
+    try:
+        match = pattern.search(line.decode("ascii").strip("\r"))
+        value = float(match.group(1).replace(",", ".")) if match else math.nan
+    except (UnicodeDecodeError, ValueError, IndexError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+class DisplacementSource(_SerialSource):
+    """The displacement sensor: one reading per line, stamped when its newline arrives, appended
+    to ``displacement.csv`` (``t_ns,mm``); lines that are not readings are counted as dropped."""
+
+    MAX_LINE = 256  # a longer run without a newline is not a reading
+
+    def __init__(self, folder: Path, clock: HostClock, port: str, baud: int = 9600, *,
+                 line: str = DEFAULT_LINE) -> None:
+        super().__init__("displacement", clock, port, baud)
+        self.pattern = re.compile(line)
+        if self.pattern.groups < 1:
+            raise ValueError(f"the displacement line pattern {line!r} needs a group around the number")
+        self.csv = Journal(folder / "displacement.csv", b"t_ns,mm\n")
+        self._partial = b""
+
+    def received(self, data: bytes, t_ns: int) -> None:
+        *lines, self._partial = (self._partial + data).split(b"\n")
+        if len(self._partial) > self.MAX_LINE:
+            self._partial = b""
+            self.stats.dropped += 1
+        for line in lines:
+            value = parse_line(line, self.pattern)
+            if value is None:
+                self.stats.dropped += bool(line.strip())
+                continue
+            self.csv.append(f"{t_ns},{value!r}\n".encode())
+            self.stats.stored(t_ns)
+        self.csv.sync_if_due()
+
+    def close(self) -> None:
+        super().close()
+        self.csv.close()

@@ -1,0 +1,101 @@
+"""What every live source shares: one host clock, a thread of its own, counts for the status
+line, and a failure that stops only this source."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+__all__ = ["HostClock", "Source", "SourceStats"]
+
+
+@dataclass(frozen=True)
+class HostClock:
+    """The one clock of a recording: the monotonic clock (steady, never stepped), mapped once to
+    nanoseconds since the epoch when the recording starts."""
+
+    monotonic_ns: int
+    epoch_ns: int
+
+    @classmethod
+    def start(cls) -> HostClock:
+        return cls(time.monotonic_ns(), time.time_ns())
+
+    def now(self) -> int:
+        """Now, in epoch ns."""
+        return self.at(time.monotonic_ns())
+
+    def at(self, monotonic_ns: int) -> int:
+        """A ``time.monotonic_ns()`` reading in epoch ns."""
+        return self.epoch_ns + monotonic_ns - self.monotonic_ns
+
+
+@dataclass
+class SourceStats:
+    """What the status line shows of a source: samples stored, first and last stamp, and what
+    was dropped (bad packets, unreadable lines, frames that could not be read)."""
+
+    samples: int = 0
+    dropped: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def stored(self, t_ns: int, count: int = 1) -> None:
+        with self.lock:
+            self.samples += count
+            self.first_ns = t_ns if self.first_ns is None else self.first_ns
+            self.last_ns = t_ns
+
+
+class Source(threading.Thread):
+    """A source recording in its own thread until :meth:`stop`; :meth:`record` is its loop.
+
+    An exception in the loop ends this source only: it becomes :attr:`failure` (one line), the
+    files are closed with what they hold, and the other sources go on.
+    """
+
+    unit = "samples"  # what the status line counts
+
+    def __init__(self, name: str, clock: HostClock) -> None:
+        super().__init__(name=f"record {name}", daemon=True)
+        self.source = name
+        self.clock = clock
+        self.stats = SourceStats()
+        self.failure: str | None = None
+        self.finished = False  # ended by itself (a replayed video's end), not stopped
+        self._halt = threading.Event()
+
+    def stop(self) -> None:
+        self._halt.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._halt.is_set()
+
+    def run(self) -> None:
+        try:
+            self.record()
+        except Exception as error:  # noqa: BLE001 - reported on the status line and at the end
+            self.failure = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        finally:
+            self.close()
+
+    def record(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Closes the source's files and device (called once the loop has ended)."""
+
+    def status(self, elapsed_s: float) -> str:
+        """``imu 100.0/s, 2 dropped`` (and ``FAILED: ...`` once it failed)."""
+        rate = self.stats.samples / elapsed_s if elapsed_s > 0 else 0.0
+        text = f"{self.source} {rate:.1f}/s"
+        if self.stats.dropped:
+            text += f", {self.stats.dropped} dropped"
+        if self.failure:
+            text += f", FAILED: {self.failure}"
+        elif self.finished:
+            text += ", ended"
+        return text

@@ -1,0 +1,224 @@
+"""One live trial: its folder in the raw layout (CONTRACT §3), ``trial.json``, the sources, the
+phase marks and the stop.
+
+``trial.json`` says ``"interrupted": true`` from before the first byte is recorded and false only
+once every source has stopped and closed its files cleanly (a signal, a crash or a kill leaves it
+true: ``convert`` then keeps what decodes and says so). It also keeps the recording's clock (the
+monotonic reading and epoch time it was mapped to) and what each source was and how it ended.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tactile_data import __version__
+from tactile_data.atomic import atomic_path, signals_deferred
+from tactile_data.episode import LABELS, PHASES
+from tactile_data.recorders.camera import CameraSource
+from tactile_data.recorders.serial_sources import DEFAULT_LINE, DisplacementSource, WitMotionSource, configuration
+from tactile_data.recorders.source import HostClock, Source
+
+__all__ = ["Port", "RecordError", "TrialRecorder", "TrialSetup", "parse_port"]
+
+
+class RecordError(ValueError):
+    """A trial that cannot be recorded as asked (one line)."""
+
+
+@dataclass(frozen=True)
+class Port:
+    """A serial port and its baud rate."""
+
+    path: str
+    baud: int
+
+
+def parse_port(text: str, default_baud: int) -> Port:
+    """``PORT[@BAUD]`` (``/dev/ttyUSB0@115200``).
+
+    Raises:
+        ValueError: The baud rate is not a positive integer.
+    """
+    path, at, baud = text.rpartition("@") if "@" in text else (text, "", "")
+    if at and not (baud.isdigit() and int(baud) > 0):
+        raise ValueError(f"{text}: the baud rate after @ must be a positive integer")
+    return Port(path, int(baud) if at else default_baud)
+
+
+@dataclass(frozen=True)
+class TrialSetup:
+    """What one trial records (the ``record`` command's options)."""
+
+    session: Path
+    trial: str
+    cameras: Sequence[str] = ()
+    imu: Port | None = None
+    imu_rate_hz: float = 100.0
+    configure_imu: bool = True
+    displacement: Port | None = None
+    displacement_line: str = DEFAULT_LINE
+    object: str | None = None
+    label: str | None = None
+    operator: str | None = None
+
+    def check(self) -> None:
+        """Raises :class:`RecordError` for a setup that cannot record, before anything is created."""
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.trial):
+            raise RecordError(f"--trial {self.trial!r}: a trial name is letters, digits, '_', '-' and '.'")
+        if not (self.cameras or self.imu or self.displacement):
+            raise RecordError("nothing to record: give --camera, --imu or --displacement")
+        if self.label not in (None, *LABELS):
+            raise RecordError(f"--label {self.label!r}: stable or unstable")
+        if self.imu is not None and self.configure_imu:
+            try:
+                configuration(self.imu_rate_hz)
+            except ValueError as error:
+                raise RecordError(f"--imu-rate: {error}") from None
+        try:
+            if re.compile(self.displacement_line).groups < 1:
+                raise RecordError("--displacement-format needs a group around the number, e.g. '^([0-9.]+)'")
+        except re.error as error:
+            raise RecordError(f"--displacement-format: not a regular expression ({error})") from None
+        for option, port in (("--imu", self.imu), ("--displacement", self.displacement)):
+            if port is not None and "://" not in port.path and not Path(port.path).exists():
+                raise RecordError(f"{option} {port.path}: no such serial port")
+        for camera in self.cameras:
+            if not camera.isdigit() and not Path(camera).exists():
+                raise RecordError(f"--camera {camera}: no such camera device or video file")
+        if (self.session / self.trial).exists():
+            raise RecordError(f"{self.session / self.trial}: exists (a recorded trial is never replaced: "
+                              "choose another --trial)")
+
+
+@dataclass
+class TrialRecorder:
+    """Records one trial (see the module docstring): :meth:`start`, :meth:`mark`, :meth:`stop`."""
+
+    setup: TrialSetup
+    folder: Path = field(init=False)
+    clock: HostClock = field(init=False)
+    sources: list[Source] = field(init=False, default_factory=list)
+    marks: dict[str, int] = field(init=False, default_factory=dict)
+    started_ns: int = field(init=False, default=0)
+    meta: dict[str, Any] = field(init=False, default_factory=dict)
+
+    def start(self) -> None:
+        """Creates the trial folder and ``trial.json`` (interrupted), then starts every source.
+
+        Raises:
+            RecordError: The setup cannot record, or the trial folder exists (made by another run).
+        """
+        setup = self.setup
+        setup.check()
+        self.folder = setup.session / setup.trial
+        setup.session.mkdir(parents=True, exist_ok=True)
+        try:
+            self.folder.mkdir()  # atomic: of two recorders of one trial, one gets it
+        except FileExistsError:
+            raise RecordError(f"{self.folder}: exists (another recorder made it)") from None
+        try:
+            self.clock = HostClock.start()
+            self.sources = self._sources()
+        except BaseException:
+            shutil.rmtree(self.folder)  # only the empty files just made: nothing was recorded
+            raise
+        self.started_ns = self.clock.now()
+        self.meta = {k: v for k, v in {"object": setup.object, "label": setup.label, "operator": setup.operator}.items()
+                     if v is not None}
+        self.meta.update(start_time_ns=self.started_ns, interrupted=True, recorder={
+            "version": __version__, "clock": {"monotonic_ns": self.clock.monotonic_ns, "epoch_ns": self.clock.epoch_ns},
+            "sources": self._described()})
+        if setup.imu is not None:
+            self.meta["imu_rate_hz"] = setup.imu_rate_hz
+        self._write_meta()
+        for source in self.sources:
+            source.start()
+
+    def _sources(self) -> list[Source]:
+        setup, folder, clock = self.setup, self.folder, self.clock
+        sources: list[Source] = [CameraSource(folder, clock, k, spec) for k, spec in enumerate(setup.cameras)]
+        if setup.imu is not None:
+            sources.append(WitMotionSource(folder, clock, setup.imu.path, setup.imu.baud, rate_hz=setup.imu_rate_hz,
+                                           configure=setup.configure_imu))
+        if setup.displacement is not None:
+            sources.append(DisplacementSource(folder, clock, setup.displacement.path, setup.displacement.baud,
+                                              line=setup.displacement_line))
+        return sources
+
+    def _described(self) -> dict[str, Any]:
+        setup = self.setup
+        described: dict[str, Any] = {f"tactip_{k}": spec for k, spec in enumerate(setup.cameras)}
+        if setup.imu is not None:
+            described["imu"] = {"port": setup.imu.path, "baud": setup.imu.baud, "configured": setup.configure_imu}
+        if setup.displacement is not None:
+            described["displacement"] = {"port": setup.displacement.path, "baud": setup.displacement.baud,
+                                         "line": setup.displacement_line}
+        return described
+
+    def _write_meta(self) -> None:
+        with atomic_path(self.folder / "trial.json") as tmp:
+            tmp.write_text(json.dumps(self.meta, indent=2) + "\n", encoding="utf-8")
+
+    @property
+    def elapsed_s(self) -> float:
+        return (self.clock.now() - self.started_ns) / 1e9
+
+    @property
+    def running(self) -> bool:
+        """Whether any source still records."""
+        return any(source.is_alive() for source in self.sources)
+
+    def mark(self, phase: str) -> None:
+        """Marks the start of a phase now (a key press)."""
+        self.marks[phase] = self.clock.now()
+
+    def status(self) -> str:
+        """``3.2 s | tactip_0 30.0/s | imu 100.0/s, 1 dropped | ...``"""
+        elapsed = max(self.elapsed_s, 1e-9)
+        marks = "".join(f" | {phase} at {(t - self.started_ns) / 1e9:.1f} s" for phase, t in self.marks.items())
+        return f"{elapsed:.1f} s | " + " | ".join(source.status(elapsed) for source in self.sources) + marks
+
+    def stop(self, *, clean: bool = True) -> dict[str, str]:
+        """Stops every source and waits for it to close its files; writes ``phases.json`` from
+        the marks and the final ``trial.json`` (interrupted false when ``clean``). Returns the
+        failures: source -> one line."""
+        with signals_deferred():  # a second Ctrl-C does not cut the files short
+            for source in self.sources:
+                source.stop()
+            for source in self.sources:
+                source.join()
+            failures = {s.source: s.failure for s in self.sources if s.failure}
+            phases = self._phases()
+            if phases:
+                with atomic_path(self.folder / "phases.json") as tmp:
+                    tmp.write_text(json.dumps(phases) + "\n", encoding="utf-8")
+            self.meta["interrupted"] = not clean
+            self.meta["recorder"]["ended"] = {s.source: s.failure or ("ended" if s.finished else "stopped")
+                                              for s in self.sources}
+            self._write_meta()
+        return failures
+
+    def set_label(self, label: str) -> None:
+        """Sets the label of a stopped trial (asked at the end)."""
+        self.meta["label"] = label
+        self._write_meta()
+
+    def _phases(self) -> dict[str, list[int]]:
+        """The marked phases: approach from its mark (else the start) to the grasp mark, grasp
+        from its mark to the lift mark, lift from its mark to the last sample. A phase whose end
+        is not marked, or a mark out of order, is left to the automatic segmentation."""
+        lasts = [s.stats.last_ns for s in self.sources if s.stats.last_ns is not None]
+        onsets: dict[str, int] = {}
+        for phase in PHASES:  # in order: a mark not after the previous one is dropped
+            t = self.marks.get(phase, self.started_ns if phase == "approach" else None)
+            if t is not None and all(t > earlier for earlier in onsets.values()):
+                onsets[phase] = t
+        ends = {"approach": onsets.get("grasp"), "grasp": onsets.get("lift"), "lift": max(lasts, default=None)}
+        return {phase: [start, end] for phase, start in onsets.items()
+                if (end := ends[phase]) is not None and start < end and self.marks}

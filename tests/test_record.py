@@ -1,0 +1,232 @@
+"""The live recorder with fake devices: pseudo-terminals sending real WitMotion packets and
+displacement lines at their rates, a video file as camera; killed, unplugged and out of space."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import tactile_data as td
+from recordtools import FakeDisplacement, FakeWitMotion, mjpeg_video
+from tactile_data.cli import main
+from tactile_data.convert import convert
+from tactile_data.converters.witmotion_packets import encode_imu_bin
+from tactile_data.recorders import Port, TrialRecorder, TrialSetup, record_trial
+from tactile_data.recorders.serial_sources import DEFAULT_LINE, PacketCounter, configuration, parse_line
+
+pytest.importorskip("av")
+pytest.importorskip("serial")
+
+
+@pytest.fixture
+def devices():
+    imu, displacement = FakeWitMotion(100.0), FakeDisplacement(100.0)
+    imu.start(), displacement.start()
+    yield imu, displacement
+    imu.stop(), displacement.stop()
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    return mjpeg_video(tmp_path_factory.mktemp("camera") / "camera.avi", 300)
+
+
+def frames_log(trial: Path) -> pd.DataFrame:
+    return pd.read_csv(trial / "tactip_0.frames.csv")
+
+
+def test_a_trial_records_every_source_and_converts(tmp_path, devices, video, capsys):
+    imu, displacement = devices
+    session = tmp_path / "session"
+    assert main(["record", str(session), "--trial", "t1", "--camera", str(video), "--imu", imu.port,
+                 "--displacement", displacement.port, "--duration", "1.5", "--object", "cup",
+                 "--label", "stable"]) == 0
+    trial = session / "t1"
+    meta = json.loads((trial / "trial.json").read_text())
+    assert meta["interrupted"] is False and (meta["object"], meta["label"]) == ("cup", "stable")
+    assert meta["recorder"]["ended"] == {"tactip_0": "stopped", "imu": "stopped", "displacement": "stopped"}
+    assert bytes(imu.received) == b"".join(configuration(100.0))  # unlock, content, rate, save
+    assert convert(session, tmp_path / "out").failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    frames, log = episode.stream("tactip_0"), frames_log(trial)
+    assert len(frames) == len(log) and 40 <= len(frames) <= 47  # 1.5 s at 30 fps
+    assert np.all(np.diff(log["t_ns"]) > 0)
+    intervals = np.diff(log["t_ns"]) / 1e6
+    assert abs(np.median(intervals) - 1000 / 30) < 3  # replayed in real time
+    imu_rows, opening = episode.stream("imu"), episode.stream("displacement")
+    assert 90 <= len(imu_rows) <= 150 and 120 <= len(opening) <= 155  # 100 Hz, less the IMU's set-up
+    assert np.nanmedian(imu_rows["linear_acceleration_z"]) == pytest.approx(9.80665, abs=0.01)
+    assert opening["gripper_opening"].between(0.039, 0.081).all()  # 80 -> 40 mm, in metres
+    start, end = episode.time_range
+    assert meta["start_time_ns"] <= start and end - meta["start_time_ns"] < 1.8e9
+    assert "recorded" in capsys.readouterr().out
+
+
+def test_a_killed_recorder_loses_at_most_a_second_and_what_it_left_converts(tmp_path, devices, video):
+    imu, displacement = devices
+    session = tmp_path / "session"
+    process = subprocess.Popen([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
+                                "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
+                                "--duration", "30"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    trial = session / "t1"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not (trial / "displacement.csv").exists():
+        time.sleep(0.05)
+    time.sleep(2.0)
+    process.send_signal(signal.SIGKILL)
+    killed = time.monotonic_ns()
+    process.wait()
+    meta = json.loads((trial / "trial.json").read_text())
+    assert meta["interrupted"] is True  # never cleared: the stop did not happen
+    clock = meta["recorder"]["clock"]
+    killed_ns = clock["epoch_ns"] + killed - clock["monotonic_ns"]
+    summary = convert(session, tmp_path / "out")
+    assert summary.failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    for stream in ("tactip_0", "imu", "displacement"):
+        last = int(episode.stream(stream)["t_ns"].max())
+        assert killed_ns - last < 1e9, f"{stream} lost {(killed_ns - last) / 1e9:.2f} s"
+    log = frames_log(trial)
+    assert len(episode.stream("tactip_0")) == len(log)  # the log lists only frames that are in the video
+
+
+def test_a_vanishing_serial_port_is_reported_and_the_others_record_on(tmp_path, devices, video):
+    imu, displacement = devices
+    recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", cameras=[str(video)], imu=Port(imu.port, 115200),
+                                        configure_imu=False, displacement=Port(displacement.port, 9600)))
+    unplugged: list[int] = []
+
+    def unplug() -> None:
+        unplugged.append(recorder.clock.now())
+        imu.unplug()
+
+    threading.Timer(0.8, unplug).start()
+    failures = record_trial(recorder, 2.0)
+    assert list(failures) == ["imu"] and "serial port vanished" in failures["imu"]
+    assert "FAILED" in recorder.status()
+    stats = {s.source: s.stats for s in recorder.sources}
+    assert stats["imu"].last_ns < unplugged[0] + 0.1e9
+    assert stats["displacement"].last_ns > unplugged[0] + 0.9e9 and stats["tactip_0"].last_ns > unplugged[0] + 0.9e9
+    meta = json.loads((recorder.folder / "trial.json").read_text())
+    assert meta["interrupted"] is False and "vanished" in meta["recorder"]["ended"]["imu"]
+    assert convert(tmp_path / "session", tmp_path / "out").failed == []
+
+
+def test_phase_marks_become_phases_json(tmp_path, devices, video):
+    _, displacement = devices
+    recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", cameras=[str(video)],
+                                        displacement=Port(displacement.port, 9600)))
+    recorder.start()
+    time.sleep(0.3)
+    recorder.mark("grasp")
+    time.sleep(0.3)
+    recorder.mark("lift")
+    time.sleep(0.3)
+    recorder.stop()
+    phases = json.loads((recorder.folder / "phases.json").read_text())
+    assert list(phases) == ["approach", "grasp", "lift"]
+    assert phases["approach"][0] == recorder.started_ns
+    assert phases["approach"][1] == phases["grasp"][0] == recorder.marks["grasp"]
+    assert phases["grasp"][1] == phases["lift"][0] == recorder.marks["lift"]
+    assert phases["lift"][1] == max(s.stats.last_ns for s in recorder.sources)
+    summary = convert(tmp_path / "session", tmp_path / "out")
+    assert summary.failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    assert episode.phases_method == "manual" and episode.phases["grasp"] == tuple(phases["grasp"])
+
+
+def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, devices):
+    _, displacement = devices
+    recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", displacement=Port(displacement.port, 9600)))
+    recorder.start()
+    recorder.mark("lift")
+    time.sleep(0.2)
+    recorder.mark("grasp")
+    time.sleep(0.2)
+    recorder.stop()
+    assert list(json.loads((recorder.folder / "phases.json").read_text())) == ["approach"]
+
+
+def test_setup_errors_are_one_line_and_create_nothing(tmp_path, devices, video, capsys):
+    imu, _ = devices
+    session = tmp_path / "session"
+    (session / "taken").mkdir(parents=True)
+    cases = [
+        (["--trial", "taken", "--imu", imu.port, "--duration", "1"], "exists"),
+        (["--trial", "t", "--duration", "1"], "nothing to record"),
+        (["--trial", "t", "--imu", "/dev/no-such-port", "--duration", "1"], "no such serial port"),
+        (["--trial", "t", "--imu", f"{imu.port}@fast", "--duration", "1"], "baud rate"),
+        (["--trial", "t", "--imu", imu.port, "--imu-rate", "33", "--duration", "1"], "rates are"),
+        (["--trial", "t", "--camera", str(tmp_path / "none.avi"), "--duration", "1"], "no such camera"),
+        (["--trial", "../up", "--imu", imu.port, "--duration", "1"], "a trial name is"),
+        (["--trial", "t", "--imu", imu.port], "no keyboard"),  # pytest's stdin is no terminal
+    ]
+    for args, message in cases:
+        assert main(["record", str(session), *args]) == 2, args
+        (line,) = capsys.readouterr().err.splitlines()
+        assert line.startswith("error: ") and message in line, line
+    assert sorted(p.name for p in session.iterdir()) == ["taken"]
+
+
+def test_a_full_disk_leaves_every_journal_ending_at_a_record(tmp_path):
+    # A file size limit stands in for a full disk: writes past it fail with EFBIG, as with ENOSPC.
+    script = f"""
+import resource, signal, sys
+from pathlib import Path
+from tactile_data.recorders.journal import Journal, JournalError
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (1000, 1000))
+journal = Journal(Path({str(tmp_path / 'log.csv')!r}), b"frame,t_ns\\n")
+try:
+    for i in range(1000):
+        journal.append(f"{{i}},{{1797893457532183829 + i}}\\n".encode())
+except JournalError as error:
+    print(error)
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert done.stdout.startswith(f"{tmp_path / 'log.csv'}: ") and "keeps its first" in done.stdout
+    data = (tmp_path / "log.csv").read_bytes()
+    assert len(data) <= 1000 and data.endswith(b"\n")
+    rows = pd.read_csv(tmp_path / "log.csv")
+    assert rows["frame"].tolist() == list(range(len(rows))) and (rows["t_ns"] > 1.7e18).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(allow_nan=False, allow_infinity=False, width=64), st.sampled_from(["", " mm", "mm", "\r"]))
+def test_displacement_lines_read_back_their_number(value, suffix):
+    assert parse_line(f"{value!r}{suffix}".encode(), re.compile(DEFAULT_LINE)) == value
+
+
+@given(st.binary(max_size=40))
+def test_displacement_garbage_is_no_reading(line):
+    value = parse_line(line, re.compile(DEFAULT_LINE))
+    assert value is None or (math.isfinite(value) and float(line.decode().strip().removesuffix("mm")) == value)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.integers(1, 40), min_size=1, max_size=60), st.integers(0, 15))
+def test_the_packet_counter_counts_cycles_however_the_bytes_are_cut(cuts, flipped):
+    samples = pd.DataFrame({"t_ns": np.arange(8) * 10_000_000, "linear_acceleration_z": 9.8,
+                            "linear_acceleration_x": 0.0, "linear_acceleration_y": 0.0, "temperature_c": 20.0})
+    data, _ = encode_imu_bin(samples)
+    corrupt = bytearray(data)
+    corrupt[flipped * 11 + 10] ^= 0xFF  # one packet's checksum
+    for stream, bad in ((data, 0), (bytes(corrupt), 1)):
+        counter, at = PacketCounter(), 0
+        for size in [*cuts, len(stream)]:
+            counter.feed(stream[at:at + size])
+            at += size
+        assert (counter.cycles, counter.bad) == (8 - (bad and corrupt[flipped * 11 + 1] == 0x51), bad)
