@@ -47,14 +47,17 @@ class FakeSerialDevice(threading.Thread):
         raise NotImplementedError
 
     def run(self) -> None:
-        start, k = time.monotonic_ns(), 0
+        start, k, grid = time.monotonic_ns(), 0, 0
         while not self._halt.is_set():
-            due = start + round(k * 1e9 / self.rate_hz)
+            due = start + round(grid * 1e9 / self.rate_hz)
+            event = self.event_at is not None and self.event_index is None and due >= self.event_at
+            if event:  # an extra sample, sent exactly when the event happens
+                due = self.event_at
+            data = self.payload(k, event)  # made before it is due: sent on time
             while (left := due - time.monotonic_ns()) > 0 and not self._halt.is_set():
                 self._read(min(left / 1e9, 0.01))
-            event = self.event_at is not None and self.event_index is None and due >= self.event_at
             try:
-                os.write(self.master, self.payload(k, event))
+                os.write(self.master, data)
             except BlockingIOError:
                 pass  # nobody reads the port yet: the sample is lost, as on a real line
             except OSError as error:
@@ -64,6 +67,8 @@ class FakeSerialDevice(threading.Thread):
             self.sent_ns.append(time.monotonic_ns())
             if event:
                 self.event_index = k
+            else:
+                grid += 1
             k += 1
 
     def _read(self, timeout_s: float) -> None:
@@ -93,20 +98,29 @@ class FakeSerialDevice(threading.Thread):
 
 class FakeWitMotion(FakeSerialDevice):
     """A BWT901CL at rest (gravity on z), one update cycle (chip time, acceleration, angular rate,
-    angles, magnetometer, quaternion: 66 bytes) per sample; the event is a vertical knock."""
+    angles, magnetometer, quaternion: 66 bytes) per sample; the event is a vertical knock. The
+    cycles are encoded ahead (:data:`AHEAD` of them, then repeated): sending one costs nothing."""
+
+    AHEAD = 1000
+
+    def __init__(self, rate_hz: float, *, event_at: int | None = None) -> None:
+        super().__init__(rate_hz, event_at=event_at)
+        n = self.AHEAD + 1
+        rng = np.random.default_rng(0)
+        samples = pd.DataFrame({
+            "t_ns": time.time_ns() + np.arange(n) * round(1e9 / rate_hz),
+            "linear_acceleration_x": rng.normal(0, 0.05, n), "linear_acceleration_y": rng.normal(0, 0.05, n),
+            "linear_acceleration_z": np.r_[np.full(n - 1, G), G * EVENT_G], "temperature_c": 24.0,
+            **{f"angular_velocity_{a}": 0.0 for a in "xyz"}, **{f"angle_{a}_deg": 0.0 for a in "xyz"},
+            "magnetic_x": 100.0, "magnetic_y": 0.0, "magnetic_z": -300.0,
+            **{f"orientation_{a}": 0.0 for a in "xyz"}, "orientation_w": 1.0,
+        })
+        data, starts = encode_imu_bin(samples)
+        ends = [*starts[1:], len(data)]
+        self._cycles = [data[a:b] for a, b in zip(starts, ends)]
 
     def payload(self, k: int, event: bool) -> bytes:
-        rng = np.random.default_rng(k)
-        sample = pd.DataFrame({
-            "t_ns": [time.time_ns()], "linear_acceleration_x": rng.normal(0, 0.05, 1),
-            "linear_acceleration_y": rng.normal(0, 0.05, 1),
-            "linear_acceleration_z": [G * (EVENT_G if event else 1.0)],
-            "angular_velocity_x": [0.0], "angular_velocity_y": [0.0], "angular_velocity_z": [0.0],
-            "angle_x_deg": [0.0], "angle_y_deg": [0.0], "angle_z_deg": [0.0], "magnetic_x": [100.0],
-            "magnetic_y": [0.0], "magnetic_z": [-300.0], "temperature_c": [24.0], "orientation_x": [0.0],
-            "orientation_y": [0.0], "orientation_z": [0.0], "orientation_w": [1.0],
-        })
-        return encode_imu_bin(sample)[0]
+        return self._cycles[-1] if event else self._cycles[k % self.AHEAD]
 
 
 class FakeDisplacement(FakeSerialDevice):
@@ -118,10 +132,10 @@ class FakeDisplacement(FakeSerialDevice):
         return f"{mm:.3f}\n".encode()
 
 
-def mjpeg_video(path: Path, frames: int, *, fps: float = 30.0, width: int = 160, height: int = 120,
-                flash_at: int | None = None) -> Path:
-    """A Motion JPEG AVI of a moving bar (frame ``flash_at`` white: the shared event)."""
-    writer = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter.fourcc(*"MJPG"), fps, (width, height), True)
+def camera_video(path: Path, frames: int, *, fps: float = 30.0, width: int = 160, height: int = 120,
+                 flash_at: int | None = None, codec: str = "MJPG") -> Path:
+    """A video of a moving bar (frame ``flash_at`` white: the shared event), Motion JPEG by default."""
+    writer = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter.fourcc(*codec), fps, (width, height), True)
     for i in range(frames):
         image = np.full((height, width, 3), 255 if i == flash_at else 40, np.uint8)
         cv2.rectangle(image, (i % width, 0), (i % width + 8, height), (200, 200, 200), -1)

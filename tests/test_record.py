@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import pty
 import re
+import resource
 import signal
 import subprocess
 import sys
@@ -20,10 +23,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tactile_data as td
-from recordtools import FakeDisplacement, FakeWitMotion, mjpeg_video
+from recordtools import FakeDisplacement, FakeWitMotion, camera_video
 from tactile_data.cli import main
 from tactile_data.convert import convert
 from tactile_data.converters.witmotion_packets import encode_imu_bin
+from tactile_data.opencv import cv2
 from tactile_data.recorders import Port, TrialRecorder, TrialSetup, record_trial
 from tactile_data.recorders.serial_sources import DEFAULT_LINE, PacketCounter, configuration, parse_line
 
@@ -41,7 +45,7 @@ def devices():
 
 @pytest.fixture(scope="module")
 def video(tmp_path_factory):
-    return mjpeg_video(tmp_path_factory.mktemp("camera") / "camera.avi", 300)
+    return camera_video(tmp_path_factory.mktemp("camera") / "camera.avi", 300)
 
 
 def frames_log(trial: Path) -> pd.DataFrame:
@@ -73,6 +77,21 @@ def test_a_trial_records_every_source_and_converts(tmp_path, devices, video, cap
     start, end = episode.time_range
     assert meta["start_time_ns"] <= start and end - meta["start_time_ns"] < 1.8e9
     assert "recorded" in capsys.readouterr().out
+
+
+def test_a_camera_that_gives_decoded_frames_is_stored_as_jpeg(tmp_path):
+    video = camera_video(tmp_path / "camera.mp4", 90, codec="mp4v")
+    session = tmp_path / "session"
+    assert main(["record", str(session), "--trial", "t1", "--camera", str(video), "--duration", "1"]) == 0
+    stored = session / "t1" / "tactip_0.mkv"
+    capture = cv2.VideoCapture(str(stored), cv2.CAP_FFMPEG)
+    assert int(capture.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little") == b"MJPG"
+    capture.release()
+    assert convert(session, tmp_path / "out").failed == []
+    frames = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap").stream("tactip_0")
+    assert 27 <= len(frames) == len(frames_log(session / "t1")) <= 32
+    first = cv2.imdecode(np.frombuffer(frames["image"].iloc[0].data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert first.shape == (120, 160)
 
 
 def test_a_killed_recorder_loses_at_most_a_second_and_what_it_left_converts(tmp_path, devices, video):
@@ -148,6 +167,32 @@ def test_phase_marks_become_phases_json(tmp_path, devices, video):
     assert episode.phases_method == "manual" and episode.phases["grasp"] == tuple(phases["grasp"])
 
 
+def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devices, video):
+    _, displacement = devices
+    keyboard, terminal = pty.openpty()
+    process = subprocess.Popen([sys.executable, "-m", "tactile_data.cli", "record", str(tmp_path / "session"),
+                                "--trial", "t1", "--camera", str(video), "--displacement", displacement.port],
+                               stdin=terminal, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    os.close(terminal)
+    prompt = process.stderr.readline() + process.stderr.readline()
+    assert "press Enter to start" in prompt
+    for key in ("\n", "g", "l", "\n"):  # start, grasp, lift, stop: half a second apart
+        os.write(keyboard, key.encode())
+        time.sleep(0.5)
+    os.write(keyboard, b"u\n")  # the label, asked at the end
+    out, err = process.communicate(timeout=30)
+    os.close(keyboard)
+    assert process.returncode == 0, err
+    trial = tmp_path / "session" / "t1"
+    meta = json.loads((trial / "trial.json").read_text())
+    assert meta["label"] == "unstable" and meta["interrupted"] is False
+    phases = json.loads((trial / "phases.json").read_text())
+    assert list(phases) == ["approach", "grasp", "lift"]
+    for phase in ("approach", "grasp", "lift"):
+        assert 0.3e9 < phases[phase][1] - phases[phase][0] < 0.8e9, phases
+    assert "label?" in err and "recorded" in out
+
+
 def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, devices):
     _, displacement = devices
     recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", displacement=Port(displacement.port, 9600)))
@@ -204,6 +249,32 @@ except JournalError as error:
     assert rows["frame"].tolist() == list(range(len(rows))) and (rows["t_ns"] > 1.7e18).all()
 
 
+def test_a_source_that_fills_its_disk_fails_alone_and_what_it_wrote_converts(tmp_path, devices):
+    imu, displacement = devices
+    video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
+    session = tmp_path / "session"
+
+    def limited() -> None:  # every file may grow to 60 kB: the video reaches it first
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
+
+    done = subprocess.run([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
+                           "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
+                           "--duration", "2.5"], preexec_fn=limited, capture_output=True, text=True)
+    assert done.returncode == 1
+    (warning,) = done.stderr.splitlines()  # one line, no traceback
+    assert warning.startswith("warning: tactip_0: ") and "tactip_0.mkv: File too large" in warning
+    trial = session / "t1"
+    ended = json.loads((trial / "trial.json").read_text())["recorder"]["ended"]
+    assert "File too large" in ended["tactip_0"] and ended["imu"] == ended["displacement"] == "stopped"
+    assert (trial / "tactip_0.mkv").stat().st_size <= 60_000
+    assert convert(session, tmp_path / "out").failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    assert len(episode.stream("tactip_0")) == len(frames_log(trial)) > 0
+    frames_end, opening_end = (int(episode.stream(s)["t_ns"].max()) for s in ("tactip_0", "displacement"))
+    assert opening_end - frames_end > 0.5e9  # the displacement recorded on after the camera stopped
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.floats(allow_nan=False, allow_infinity=False, width=64), st.sampled_from(["", " mm", "mm", "\r"]))
 def test_displacement_lines_read_back_their_number(value, suffix):
@@ -230,3 +301,10 @@ def test_the_packet_counter_counts_cycles_however_the_bytes_are_cut(cuts, flippe
             counter.feed(stream[at:at + size])
             at += size
         assert (counter.cycles, counter.bad) == (8 - (bad and corrupt[flipped * 11 + 1] == 0x51), bad)
+
+
+def test_a_displacement_line_format_of_ones_own():
+    pattern = re.compile(r"^D=([-0-9.,]+) ?mm")
+    assert parse_line(b"D=12.5 mm\r", pattern) == 12.5
+    assert parse_line(b"D=12,5 mm", pattern) == 12.5  # a decimal comma
+    assert parse_line(b"12.5", pattern) is None and parse_line(b"D=nan mm", pattern) is None

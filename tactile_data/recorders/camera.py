@@ -188,12 +188,8 @@ class CameraSource(Source):
         try:
             if self._video is not None:
                 self._video.close()  # the last cluster: every pending frame is in the file
-                self._log_all()
-        finally:
+                self.log.append(b"".join(self._pending))
+        finally:  # a video that did not close (a full disk) keeps its pending frames out of the log
             self.log.close()
             if self._cap is not None:
                 self._cap.release()
-
-    def _log_all(self) -> None:
-        self.log.append(b"".join(self._pending))
-        self._pending = []

@@ -49,6 +49,11 @@ class SourceStats:
             self.last_ns = t_ns
 
 
+def _line(error: Exception) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
+
+
 class Source(threading.Thread):
     """A source recording in its own thread until :meth:`stop`; :meth:`record` is its loop.
 
@@ -78,9 +83,11 @@ class Source(threading.Thread):
         try:
             self.record()
         except Exception as error:  # noqa: BLE001 - reported on the status line and at the end
-            self.failure = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        finally:
+            self.failure = _line(error)
+        try:
             self.close()
+        except Exception as error:  # noqa: BLE001 - closing after a full disk fails again: the first cause stays
+            self.failure = self.failure or _line(error)
 
     def record(self) -> None:
         raise NotImplementedError
