@@ -1,9 +1,8 @@
-"""The serial sources: the WitMotion IMU (raw bytes and their arrival log) and the displacement
-sensor (one reading per line), through pyserial.
+"""The serial sources: the WitMotion IMU (its bytes as they come) and the displacement sensor (one
+reading per line), through pyserial.
 
-Bytes are stamped when they arrive (the host clock of :class:`~.source.HostClock`), so each read
-is one row of ``imu.bin.times.csv``: the offset of the last byte read and its arrival time. A port
-that vanishes (a pulled cable) ends its source with a one-line failure; the others record on.
+Each read is stamped when it returns (the host clock of :class:`~.source.HostClock`). A port that
+vanishes (a pulled cable) ends its source with a one-line failure; the others record on.
 """
 
 from __future__ import annotations
@@ -11,8 +10,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from tactile_data.converters.witmotion_packets import (
     ACCEL,
@@ -26,12 +24,11 @@ from tactile_data.converters.witmotion_packets import (
     TIME,
     checksum_ok,
 )
-from tactile_data.recorders.journal import Journal
 from tactile_data.recorders.source import HostClock, Source
 
 __all__ = [
-    "DEFAULT_LINE", "DisplacementSource", "PacketCounter", "WitMotionSource", "configuration", "open_port",
-    "parse_line",
+    "DEFAULT_LINE", "DisplacementSink", "DisplacementSource", "ImuSink", "PacketCounter", "WitMotionSource",
+    "configuration", "open_port", "parse_line",
 ]
 
 READ_TIMEOUT_S = 0.05  # how often a quiet port looks whether it should stop
@@ -42,6 +39,22 @@ CONTENT_BITS = {TIME: 0, ACCEL: 1, GYRO: 2, ANGLE: 3, MAG: 4, QUAT: 9}
 UNLOCK = bytes.fromhex("FFAA6988B5")
 # A displacement line: a number in mm, optionally followed by "mm"; a regex of one group replaces it.
 DEFAULT_LINE = r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(?:mm)?\s*$"
+
+
+class ImuSink(Protocol):
+    """Where the IMU's bytes go, with the time the last of them arrived."""
+
+    def add(self, data: bytes, t_ns: int) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class DisplacementSink(Protocol):
+    """Where the displacement readings go."""
+
+    def add(self, t_ns: int, mm: float) -> None: ...
+
+    def close(self) -> None: ...
 
 
 def _command(register: int, value: int) -> bytes:
@@ -136,15 +149,13 @@ class PacketCounter:
 
 class WitMotionSource(_SerialSource):
     """The IMU: configured with the vendor commands (unless ``configure`` is false), its bytes
-    appended to ``imu.bin`` as they come, with their arrival in ``imu.bin.times.csv``."""
+    handed to ``sink`` as they come."""
 
-    def __init__(self, folder: Path, clock: HostClock, port: str, baud: int = 115200, *, rate_hz: float = 100.0,
+    def __init__(self, sink: ImuSink, clock: HostClock, port: str, baud: int = 115200, *, rate_hz: float = 100.0,
                  configure: bool = True) -> None:
         super().__init__("imu", clock, port, baud)
-        self.rate_hz, self.configure = rate_hz, configure
+        self.sink, self.rate_hz, self.configure = sink, rate_hz, configure
         self.commands = configuration(rate_hz) if configure else []
-        self.data = Journal(folder / "imu.bin")
-        self.times = Journal(folder / "imu.bin.times.csv", b"offset,t_ns\n")
         self.counter = PacketCounter()
 
     def prepare(self, port: Any) -> None:
@@ -155,19 +166,17 @@ class WitMotionSource(_SerialSource):
         port.reset_input_buffer()  # bytes that waited for the port to open have no arrival time
 
     def received(self, data: bytes, t_ns: int) -> None:
-        offset = self.data.append(data)
-        self.times.append(f"{offset + len(data) - 1},{t_ns}\n".encode())  # the last byte read arrived now
+        self.sink.add(data, t_ns)
         before = self.counter.cycles
         self.counter.feed(data)
         self.stats.stored(t_ns, self.counter.cycles - before)
         self.stats.dropped = self.counter.bad
-        self.data.sync_if_due()  # the data first: the arrival log never runs ahead of it on disk
-        self.times.sync_if_due()
 
     def close(self) -> None:
-        super().close()
-        self.data.close()
-        self.times.close()
+        try:
+            super().close()
+        finally:
+            self.sink.close()
 
 
 def parse_line(line: bytes, pattern: re.Pattern[str]) -> float | None:
@@ -182,18 +191,18 @@ def parse_line(line: bytes, pattern: re.Pattern[str]) -> float | None:
 
 
 class DisplacementSource(_SerialSource):
-    """The displacement sensor: one reading per line, stamped when its newline arrives, appended
-    to ``displacement.csv`` (``t_ns,mm``); lines that are not readings are counted as dropped."""
+    """The displacement sensor: one reading per line, stamped when its newline arrives, handed to
+    ``sink``; lines that are not readings are counted as dropped."""
 
     MAX_LINE = 256  # a longer run without a newline is not a reading
 
-    def __init__(self, folder: Path, clock: HostClock, port: str, baud: int = 9600, *,
+    def __init__(self, sink: DisplacementSink, clock: HostClock, port: str, baud: int = 9600, *,
                  line: str = DEFAULT_LINE) -> None:
         super().__init__("displacement", clock, port, baud)
+        self.sink = sink
         self.pattern = re.compile(line)
         if self.pattern.groups < 1:
             raise ValueError(f"the displacement line pattern {line!r} needs a group around the number")
-        self.csv = Journal(folder / "displacement.csv", b"t_ns,mm\n")
         self._partial = b""
 
     def received(self, data: bytes, t_ns: int) -> None:
@@ -206,10 +215,11 @@ class DisplacementSource(_SerialSource):
             if value is None:
                 self.stats.dropped += bool(line.strip())
                 continue
-            self.csv.append(f"{t_ns},{value!r}\n".encode())
+            self.sink.add(t_ns, value)
             self.stats.stored(t_ns)
-        self.csv.sync_if_due()
 
     def close(self) -> None:
-        super().close()
-        self.csv.close()
+        try:
+            super().close()
+        finally:
+            self.sink.close()

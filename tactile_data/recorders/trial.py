@@ -21,6 +21,7 @@ from tactile_data import __version__
 from tactile_data.atomic import atomic_path, signals_deferred
 from tactile_data.episode import LABELS, PHASES
 from tactile_data.recorders.camera import CameraSource
+from tactile_data.recorders.raw import RawDisplacement, RawFrames, RawImu
 from tactile_data.recorders.serial_sources import DEFAULT_LINE, DisplacementSource, WitMotionSource, configuration
 from tactile_data.recorders.source import HostClock, Source
 
@@ -142,13 +143,14 @@ class TrialRecorder:
 
     def _sources(self) -> list[Source]:
         setup, folder, clock = self.setup, self.folder, self.clock
-        sources: list[Source] = [CameraSource(folder, clock, k, spec) for k, spec in enumerate(setup.cameras)]
+        sources: list[Source] = [CameraSource(RawFrames(folder, k), clock, k, spec)
+                                 for k, spec in enumerate(setup.cameras)]
         if setup.imu is not None:
-            sources.append(WitMotionSource(folder, clock, setup.imu.path, setup.imu.baud, rate_hz=setup.imu_rate_hz,
-                                           configure=setup.configure_imu))
+            sources.append(WitMotionSource(RawImu(folder), clock, setup.imu.path, setup.imu.baud,
+                                           rate_hz=setup.imu_rate_hz, configure=setup.configure_imu))
         if setup.displacement is not None:
-            sources.append(DisplacementSource(folder, clock, setup.displacement.path, setup.displacement.baud,
-                                              line=setup.displacement_line))
+            sources.append(DisplacementSource(RawDisplacement(folder), clock, setup.displacement.path,
+                                              setup.displacement.baud, line=setup.displacement_line))
         return sources
 
     def _described(self) -> dict[str, Any]:
