@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from tactile_data.converters.exo_recorded import read_recorded, recorded_name
 from tactile_data.converters.trial import (
     ConvertOptions,
     SynthSpec,
@@ -40,7 +41,7 @@ from tactile_data.phases import FrameChange, Signals
 __all__ = ["EXPECTS", "MAX_REORDER_FRAMES", "SOURCE", "SYNTH", "convert_trial", "detect", "phase_signals"]
 
 SOURCE = "exo"
-EXPECTS = "tactip_0.<mp4|avi|mkv|mov>"
+EXPECTS = "tactip_0.<mp4|avi|mkv|mov> or <trial>.mcap"
 MAX_CAMERAS = 8
 DEFAULT_FPS = 30.0  # the paper's rate, for a container that states none
 
@@ -70,9 +71,10 @@ def video_of(trial: Trial, camera: int) -> Path | None:
 
 
 def detect(trial_dir: Path) -> bool:
-    """Tells whether a folder is an exoskeleton trial: it holds ``tactip_0.<video suffix>``
-    (the suffix in any case)."""
-    return any((trial_dir / name).exists() for name in video_names(trial_dir, "tactip_0"))
+    """Tells whether a folder is an exoskeleton trial: it holds ``tactip_0.<video suffix>`` (the
+    suffix in any case), or ``<trial>.mcap`` (recorded straight into MCAP)."""
+    return (any((trial_dir / name).exists() for name in video_names(trial_dir, "tactip_0"))
+            or (trial_dir / recorded_name(trial_dir)).exists())
 
 
 def read_offset_times(trial: Trial) -> tuple[np.ndarray, np.ndarray] | None:
@@ -361,6 +363,7 @@ def phase_signals(episode: Episode) -> Signals:
 def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SIZE,
                   options: ConvertOptions | None = None) -> Episode:
     """Converts one exoskeleton trial into ``writer``; returns the episode (streams not attached).
+    A trial recorded straight into MCAP (``<trial>.mcap``, no video) is read from that file.
 
     The exoskeleton takes no options (``options`` is part of every source's signature).
 
@@ -368,23 +371,31 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
         TrialError: A stream is unreadable or the frames do not match their log.
     """
     cameras = [Camera(trial, k, path) for k in range(MAX_CAMERAS) if (path := video_of(trial, k))]
-    logged = [c.first_ns for c in cameras if c.first_ns is not None]
-    start_ns = trial.start_time_ns if trial.start_time_ns is not None else min(logged, default=None)
-    imu, imu_notes = read_imu(trial, start_ns)
-    displacement, report = read_displacement(trial)
-    report = [*imu_notes, *report] + ([Note("tactip_1: absent")] if len(cameras) == 1 else [])
-    if start_ns is None:
-        others = [int(df["t_ns"].iloc[0]) for df in (imu, displacement) if df is not None and len(df)]
-        start_ns = min(others, default=0)
-        origin = "the first IMU or displacement sample" if others else "0 (no stream has a time)"
-        report.append(Note(f"frames: no frame log and no start_time_ns; frame times start at {origin}", "repair"))
+    recorded = None if cameras else read_recorded(trial, _recorded(trial))
+    if recorded is not None:
+        imu, displacement, report = recorded.imu, recorded.displacement, recorded.notes
+        frames: Iterator[FrameRecord] = recorded.frame_records(size)
+        if "tactip_1" not in recorded.frames:
+            report.append(Note("tactip_1: absent"))
+    else:
+        logged = [c.first_ns for c in cameras if c.first_ns is not None]
+        start_ns = trial.start_time_ns if trial.start_time_ns is not None else min(logged, default=None)
+        imu, imu_notes = read_imu(trial, start_ns)
+        displacement, report = read_displacement(trial)
+        report = [*imu_notes, *report] + ([Note("tactip_1: absent")] if len(cameras) == 1 else [])
+        if start_ns is None:
+            others = [int(df["t_ns"].iloc[0]) for df in (imu, displacement) if df is not None and len(df)]
+            start_ns = min(others, default=0)
+            origin = "the first IMU or displacement sample" if others else "0 (no stream has a time)"
+            report.append(Note(f"frames: no frame log and no start_time_ns; frame times start at {origin}", "repair"))
+        frames = heapq.merge(*(c.frames(start_ns, size) for c in cameras), key=lambda f: f.t_ns)
 
     for stream, df in (("imu", imu), ("displacement", displacement)):
         if df is not None and len(df):
             writer.add_stream(stream, df)
     change = FrameChange()
     try:
-        for frame in heapq.merge(*(c.frames(start_ns, size) for c in cameras), key=lambda f: f.t_ns):
+        for frame in frames:
             writer.add_frame(frame)
             if frame.stream == "tactip_0":
                 change.add(frame.t_ns, frame.pixels)
@@ -403,3 +414,12 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
                                                   displacement["gripper_opening"].to_numpy())
     set_phases(episode, trial, Signals(min(times), max(times), aperture, imu, change.signal()))
     return episode
+
+
+def _recorded(trial: Trial) -> Path:
+    """The trial's ``<trial>.mcap`` (a trial without ``tactip_0.<video>`` has one: :func:`detect`)."""
+    name = recorded_name(trial.path)
+    path = trial.find(name, max_bytes=None)
+    if path is None:
+        raise TrialError(f"{trial.rel('tactip_0')}: no video (and no {name})")
+    return path

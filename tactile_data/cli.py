@@ -256,7 +256,7 @@ def cmd_record(args: argparse.Namespace) -> int:
             configure_imu=not args.no_imu_config,
             displacement=parse_port(args.displacement, 9600) if args.displacement else None,
             **({"displacement_line": args.displacement_format} if args.displacement_format else {}),
-            object=args.object, label=args.label, operator=args.operator,
+            object=args.object, label=args.label, operator=args.operator, format=args.format,
         )
         setup.check()
         recorder = TrialRecorder(setup)
@@ -471,7 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--label", choices=["stable", "unstable"], help="the outcome (else asked at the end)")
     p.add_argument("--operator", help="who recorded it")
     p.add_argument("--duration", type=float, metavar="S", help="record unattended for S seconds (no keyboard)")
-    p.add_argument("--format", choices=["raw"], default="raw", help="what to write (default: the raw layout)")
+    p.add_argument("--format", choices=["raw", "mcap"], default="raw",
+                   help="the raw layout (default), or straight into an MCAP episode (NAME/NAME.mcap, its whole "
+                   "chunks fsynced every 0.25 s); convert reads both")
 
     p = command("view", cmd_view, "browse episodes in Rerun",
                 "Open episodes in the Rerun viewer: one recording per episode (recording id = episode id), "

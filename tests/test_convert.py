@@ -255,7 +255,8 @@ def test_a_session_folder_that_is_no_trial_fails_loudly(raw, tmp_path):
     summary = convert(raw, tmp_path / "out")
     [failed] = summary.failed
     assert failed.episode_id == "trial_001"
-    assert failed.error.startswith("trial_001: not a trial of any known source (exo needs tactip_0.<mp4|avi|mkv|mov>;")
+    assert failed.error.startswith(
+        "trial_001: not a trial of any known source (exo needs tactip_0.<mp4|avi|mkv|mov> or <trial>.mcap;")
 
 
 def test_a_trial_that_now_fails_keeps_its_old_episode(raw, tmp_path):

@@ -27,9 +27,11 @@ from recordtools import FakeDisplacement, FakeWitMotion, camera_video
 from tactile_data.cli import main
 from tactile_data.convert import convert
 from tactile_data.converters.witmotion_packets import encode_imu_bin
+from tactile_data.errors import EpisodeFileError
 from tactile_data.opencv import cv2
 from tactile_data.recorders import Port, TrialRecorder, TrialSetup, record_trial
 from tactile_data.recorders.serial_sources import DEFAULT_LINE, PacketCounter, configuration, parse_line
+from tactile_data.validate import validate_mcap
 
 pytest.importorskip("av")
 pytest.importorskip("serial")
@@ -77,6 +79,63 @@ def test_a_trial_records_every_source_and_converts(tmp_path, devices, video, cap
     start, end = episode.time_range
     assert meta["start_time_ns"] <= start and end - meta["start_time_ns"] < 1.8e9
     assert "recorded" in capsys.readouterr().out
+
+
+def test_a_trial_recorded_straight_into_mcap_is_an_episode_and_converts(tmp_path, devices, video):
+    imu, displacement = devices
+    session = tmp_path / "session"
+    assert main(["record", str(session), "--trial", "t1", "--camera", str(video), "--imu", imu.port,
+                 "--displacement", displacement.port, "--duration", "1.5", "--label", "unstable",
+                 "--format", "mcap"]) == 0
+    trial = session / "t1"
+    assert sorted(p.name for p in trial.iterdir()) == ["t1.mcap", "trial.json"]
+    assert validate_mcap(trial / "t1.mcap") == []  # complete: summary, metadata, time-ordered chunks
+    recorded = td.read_episode(trial / "t1.mcap")
+    assert (recorded.episode_id, recorded.source, recorded.label) == ("t1", "exo", "unstable")
+    assert json.loads((trial / "trial.json").read_text())["interrupted"] is False
+    frames = recorded.stream("tactip_0")
+    assert 40 <= len(frames) <= 47 and frames["frame"].tolist() == list(range(len(frames)))
+    assert np.all(np.diff(frames["t_ns"]) > 0)
+    imu_rows, opening = recorded.stream("imu"), recorded.stream("displacement")
+    assert 90 <= len(imu_rows) <= 150 and 120 <= len(opening) <= 155
+    assert np.all(np.diff(imu_rows["t_ns"]) > 0)
+    assert np.nanmedian(imu_rows["linear_acceleration_z"]) == pytest.approx(9.80665, abs=0.01)
+    assert convert(session, tmp_path / "out").failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    for stream in ("tactip_0", "imu", "displacement"):
+        pd.testing.assert_frame_equal(episode.stream(stream).drop(columns="image", errors="ignore"),
+                                      recorded.stream(stream).drop(columns="image", errors="ignore"))
+    assert episode.label == "unstable" and set(episode.phases) == {"approach", "grasp", "lift"}
+
+
+def test_a_killed_mcap_recording_keeps_its_whole_chunks_and_converts(tmp_path, devices, video):
+    imu, displacement = devices
+    session = tmp_path / "session"
+    process = subprocess.Popen([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
+                                "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
+                                "--duration", "30", "--format", "mcap"], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE)
+    trial = session / "t1"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not (trial / "trial.json").exists():
+        time.sleep(0.05)
+    time.sleep(2.5)
+    process.send_signal(signal.SIGKILL)
+    killed = time.monotonic_ns()
+    process.wait()
+    meta = json.loads((trial / "trial.json").read_text())
+    assert meta["interrupted"] is True
+    with pytest.raises(EpisodeFileError):  # no summary, no metadata: not a finished episode
+        td.read_episode(trial / "t1.mcap")
+    clock = meta["recorder"]["clock"]
+    killed_ns = clock["epoch_ns"] + killed - clock["monotonic_ns"]
+    summary = convert(session, tmp_path / "out")
+    assert summary.failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    assert any("cut short" in note.text for note in episode.report)
+    for stream in ("tactip_0", "imu", "displacement"):
+        last = int(episode.stream(stream)["t_ns"].max())
+        assert killed_ns - last < 1e9, f"{stream} lost {(killed_ns - last) / 1e9:.2f} s"
 
 
 def test_a_camera_that_gives_decoded_frames_is_stored_as_jpeg(tmp_path):
@@ -167,11 +226,13 @@ def test_phase_marks_become_phases_json(tmp_path, devices, video):
     assert episode.phases_method == "manual" and episode.phases["grasp"] == tuple(phases["grasp"])
 
 
-def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devices, video):
+@pytest.mark.parametrize("output", ["raw", "mcap"])
+def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devices, video, output):
     _, displacement = devices
     keyboard, terminal = pty.openpty()
     process = subprocess.Popen([sys.executable, "-m", "tactile_data.cli", "record", str(tmp_path / "session"),
-                                "--trial", "t1", "--camera", str(video), "--displacement", displacement.port],
+                                "--trial", "t1", "--camera", str(video), "--displacement", displacement.port,
+                                "--format", output],
                                stdin=terminal, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     os.close(terminal)
     prompt = process.stderr.readline() + process.stderr.readline()
@@ -191,6 +252,11 @@ def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devic
     for phase in ("approach", "grasp", "lift"):
         assert 0.3e9 < phases[phase][1] - phases[phase][0] < 0.8e9, phases
     assert "label?" in err and "recorded" in out
+    if output == "mcap":  # the episode file says what trial.json says
+        recorded = td.read_episode(trial / "t1.mcap")
+        assert recorded.label == "unstable" and recorded.phases_method == "manual"
+        assert recorded.phases == {phase: tuple(bounds) for phase, bounds in phases.items()}
+        assert validate_mcap(trial / "t1.mcap") == []
 
 
 def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, devices):

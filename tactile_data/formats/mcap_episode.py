@@ -22,7 +22,9 @@ import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.reader import McapReader, SeekingReader
-from mcap.records import Channel, Schema
+from mcap.records import Channel, Footer, Schema
+from mcap.records import Message as McapMessage
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 from rosbags.serde import SerdeError
 
@@ -44,6 +46,7 @@ __all__ = [
     "open_mcap",
     "read_mcap_episode",
     "rewrite_mcap_episode",
+    "salvage_messages",
 ]
 
 METADATA_NAME = "tactile_data.episode"
@@ -61,13 +64,18 @@ CRC_BLOCK = 1 << 20
 class McapEpisodeWriter:
     """Writes one episode's messages to ``path``, atomically: nothing appears there until
     :meth:`finish` (with ``stage``, until its commit); an exception inside the ``with`` block
-    leaves the previous file untouched."""
+    leaves the previous file untouched.
 
-    def __init__(self, path: Path, *, stage: Stage | None = None) -> None:
+    ``live``: the file is created in place (it must not exist) and stays there whatever happens,
+    for a recording: each :meth:`flush` puts the messages so far on disk as whole chunks, which
+    :func:`salvage_messages` reads back from a file that was cut short.
+    """
+
+    def __init__(self, path: Path, *, stage: Stage | None = None, live: bool = False) -> None:
         self.path = path
         self._stack = ExitStack()
-        tmp = self._stack.enter_context(atomic_path(path, stage))
-        self._file: BinaryIO = self._stack.enter_context(open(tmp, "wb"))
+        tmp = path if live else self._stack.enter_context(atomic_path(path, stage))
+        self._file: BinaryIO = self._stack.enter_context(open(tmp, "xb" if live else "wb"))
         self._writer = Writer(
             self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, index_types=IndexType.ALL,
             enable_data_crcs=True,
@@ -110,6 +118,11 @@ class McapEpisodeWriter:
             # mcap annotates ``data`` as bytes but writes any buffer; a copy here would cost the hot loop
             add(channel, log_time=t_ns, data=data,  # type: ignore[arg-type]
                 publish_time=t_ns, sequence=counts[channel] if sequence is None else sequence)
+
+    def flush(self) -> None:
+        """Closes the chunk in progress and fsyncs the file (a live recording's heartbeat)."""
+        self._writer.flush()
+        os.fsync(self._file.fileno())
 
     def finish(self, episode: Episode) -> None:
         """Writes the metadata record and the summary, then moves the file into place (the
@@ -251,6 +264,39 @@ def read_messages(path: Path, topics: list[str]) -> tuple[dict[str, list[Any]], 
             messages[channel.topic].append(store.deserialize_cdr(message.data, _schema_name(path, schema, channel)))
             sequences[channel.topic].append(message.sequence)
     return messages, sequences
+
+
+def salvage_messages(path: Path) -> tuple[dict[str, list[Any]], dict[str, list[int]], bool]:
+    """Reads the messages of an MCAP file that may have been cut short (a recording whose process
+    was killed): those of every whole chunk, in file order, deserialised and keyed by topic, with
+    their sequence numbers, and whether the file ends as an MCAP file should (its footer).
+
+    Raises:
+        EpisodeFileError: Not an MCAP file at all (its opening magic is wrong).
+    """
+    store = typestore()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    messages: dict[str, list[Any]] = defaultdict(list)
+    sequences: dict[str, list[int]] = defaultdict(list)
+    with open(path, "rb") as f:
+        records = StreamReader(f, validate_crcs=True, record_size_limit=os.fstat(f.fileno()).st_size).records
+        try:
+            for record in records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, McapMessage) and (channel := channels.get(record.channel_id)):
+                    name = _schema_name(path, schemas.get(channel.schema_id), channel)
+                    messages[channel.topic].append(store.deserialize_cdr(record.data, name))
+                    sequences[channel.topic].append(record.sequence)
+                elif isinstance(record, Footer):
+                    return messages, sequences, True
+        except MCAP_ERRORS as error:
+            if not channels and not messages:
+                raise EpisodeFileError(path, f"not an MCAP file ({error})") from None
+    return messages, sequences, False
 
 
 def rewrite_mcap_episode(path: Path, episode: Episode) -> None:

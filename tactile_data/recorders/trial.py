@@ -12,20 +12,33 @@ from __future__ import annotations
 import json
 import re
 import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from tactile_data import __version__
 from tactile_data.atomic import atomic_path, signals_deferred
-from tactile_data.episode import LABELS, PHASES
-from tactile_data.recorders.camera import CameraSource
+from tactile_data.converters.exo_recorded import recorded_name
+from tactile_data.episode import LABELS, PHASES, Episode
+from tactile_data.formats.mcap_episode import rewrite_mcap_episode
+from tactile_data.recorders.camera import CameraSource, FrameSink
+from tactile_data.recorders.mcap_sink import McapSink
 from tactile_data.recorders.raw import RawDisplacement, RawFrames, RawImu
-from tactile_data.recorders.serial_sources import DEFAULT_LINE, DisplacementSource, WitMotionSource, configuration
+from tactile_data.recorders.serial_sources import (
+    DEFAULT_LINE,
+    DisplacementSink,
+    DisplacementSource,
+    ImuSink,
+    WitMotionSource,
+    configuration,
+)
 from tactile_data.recorders.source import HostClock, Source
 
-__all__ = ["Port", "RecordError", "TrialRecorder", "TrialSetup", "parse_port"]
+__all__ = ["FORMATS", "Port", "RecordError", "TrialRecorder", "TrialSetup", "parse_port"]
+
+FORMATS = ("raw", "mcap")
 
 
 class RecordError(ValueError):
@@ -67,9 +80,12 @@ class TrialSetup:
     object: str | None = None
     label: str | None = None
     operator: str | None = None
+    format: str = "raw"  # or "mcap": straight into an MCAP episode
 
     def check(self) -> None:
         """Raises :class:`RecordError` for a setup that cannot record, before anything is created."""
+        if self.format not in FORMATS:
+            raise RecordError(f"--format {self.format!r}: {' or '.join(FORMATS)}")
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.trial):
             raise RecordError(f"--trial {self.trial!r}: a trial name is letters, digits, '_', '-' and '.'")
         if not (self.cameras or self.imu or self.displacement):
@@ -108,6 +124,8 @@ class TrialRecorder:
     marks: dict[str, int] = field(init=False, default_factory=dict)
     started_ns: int = field(init=False, default=0)
     meta: dict[str, Any] = field(init=False, default_factory=dict)
+    sink: McapSink | None = field(init=False, default=None)
+    episode: Episode | None = field(init=False, default=None)  # --format mcap: what the file says
 
     def start(self) -> None:
         """Creates the trial folder and ``trial.json`` (interrupted), then starts every source.
@@ -138,18 +156,28 @@ class TrialRecorder:
         if setup.imu is not None:
             self.meta["imu_rate_hz"] = setup.imu_rate_hz
         self._write_meta()
+        if self.sink is not None:
+            self.sink.start()
         for source in self.sources:
             source.start()
 
     def _sources(self) -> list[Source]:
         setup, folder, clock = self.setup, self.folder, self.clock
-        sources: list[Source] = [CameraSource(RawFrames(folder, k), clock, k, spec)
-                                 for k, spec in enumerate(setup.cameras)]
+        frames: Callable[[int], FrameSink]
+        imu: Callable[[], ImuSink]
+        displacement: Callable[[], DisplacementSink]
+        if setup.format == "mcap":
+            self.sink = sink = McapSink(folder / recorded_name(folder), clock)
+            frames, imu, displacement = sink.frames, sink.imu, sink.displacement
+        else:
+            frames, imu, displacement = (partial(RawFrames, folder), partial(RawImu, folder),
+                                         partial(RawDisplacement, folder))
+        sources: list[Source] = [CameraSource(frames(k), clock, k, spec) for k, spec in enumerate(setup.cameras)]
         if setup.imu is not None:
-            sources.append(WitMotionSource(RawImu(folder), clock, setup.imu.path, setup.imu.baud,
+            sources.append(WitMotionSource(imu(), clock, setup.imu.path, setup.imu.baud,
                                            rate_hz=setup.imu_rate_hz, configure=setup.configure_imu))
         if setup.displacement is not None:
-            sources.append(DisplacementSource(RawDisplacement(folder), clock, setup.displacement.path,
+            sources.append(DisplacementSource(displacement(), clock, setup.displacement.path,
                                               setup.displacement.baud, line=setup.displacement_line))
         return sources
 
@@ -200,15 +228,29 @@ class TrialRecorder:
             if phases:
                 with atomic_path(self.folder / "phases.json") as tmp:
                     tmp.write_text(json.dumps(phases) + "\n", encoding="utf-8")
-            self.meta["interrupted"] = not clean
             self.meta["recorder"]["ended"] = {s.source: s.failure or ("ended" if s.finished else "stopped")
                                               for s in self.sources}
+            if self.sink is not None:  # the episode file complete before trial.json says so
+                self.meta["interrupted"] = not clean
+                self.episode = Episode(self.setup.trial, "exo", object=self.setup.object, label=self.meta.get("label"),
+                                       meta=dict(self.meta), phases={p: (a, b) for p, (a, b) in phases.items()},
+                                       phases_method="manual" if phases else None)
+                try:
+                    self.sink.finish(self.episode)
+                except (OSError, ValueError) as error:
+                    failures["mcap"] = self.meta["recorder"]["ended"]["mcap"] = str(error)
+                    clean = False
+            self.meta["interrupted"] = not clean
             self._write_meta()
         return failures
 
     def set_label(self, label: str) -> None:
         """Sets the label of a stopped trial (asked at the end)."""
         self.meta["label"] = label
+        if self.sink is not None and self.episode is not None and not self.meta["interrupted"]:
+            self.episode.label = label
+            self.episode.meta["label"] = label
+            rewrite_mcap_episode(self.sink.path, self.episode)
         self._write_meta()
 
     def _phases(self) -> dict[str, list[int]]:

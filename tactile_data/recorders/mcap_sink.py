@@ -1,0 +1,189 @@
+"""A trial recorded straight into an MCAP episode (``record --format mcap``): ``<trial>.mcap`` in
+the trial folder, in the episode format of CONTRACT §4.
+
+The sources only hand their samples over (a list append: they never wait on the file). A writer
+thread of its own turns them into messages every :data:`FLUSH_S` (the IMU's bytes into
+``sensor_msgs/Imu`` cycles, timed as ``convert`` times ``imu.bin`` through its arrival log),
+holds them :data:`REORDER_S` so that they go out in time order, and writes them as whole chunks,
+fsynced. A killed recorder leaves a file whose whole chunks ``convert`` reads (at most the last
+second lost); a clean stop writes the summary, then the episode's phases, info and metadata.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import threading
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from tactile_data.converters.witmotion_binary import parse_imu_bin
+from tactile_data.converters.witmotion_packets import ACCEL, HEADER, PACKET_SIZE, checksum_ok
+from tactile_data.episode import Episode
+from tactile_data.formats.mcap_episode import McapEpisodeWriter, rewrite_mcap_episode
+from tactile_data.recorders.source import HostClock
+from tactile_data.ros.messages import Message, frame_message
+from tactile_data.streams import DISPLACEMENT, IMU, camera_stream
+
+__all__ = ["FLUSH_S", "McapSink", "REORDER_S"]
+
+FLUSH_S = 0.25  # how often messages are made and whole chunks written
+REORDER_S = 0.5  # how long messages wait for earlier ones (an IMU cycle is made once the next one begins)
+
+
+class _Stream:
+    """A source's samples waiting for the writer thread (a deque: the source's append and the
+    writer's take never lose one between them)."""
+
+    def __init__(self) -> None:
+        self._pending: deque[tuple[Any, ...]] = deque()
+
+    def _taken(self) -> list[tuple[Any, ...]]:
+        pending, taken = self._pending, []
+        while pending:
+            taken.append(pending.popleft())
+        return taken
+
+    def messages(self, final: bool) -> list[Message]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Nothing: the sink writes what is pending when it finishes."""
+
+
+class _Frames(_Stream):
+    def __init__(self, k: int) -> None:
+        super().__init__()
+        self.stream = camera_stream(k)
+
+    def add(self, index: int, t_ns: int, jpeg: bytes, fps: float) -> None:
+        self._pending.append((index, t_ns, jpeg))
+
+    def messages(self, final: bool) -> list[Message]:
+        return [frame_message(self.stream, t_ns, jpeg, index) for index, t_ns, jpeg in self._taken()]
+
+
+class _Displacement(_Stream):
+    def add(self, t_ns: int, mm: float) -> None:
+        self._pending.append((t_ns, mm))
+
+    def messages(self, final: bool) -> list[Message]:
+        taken = self._taken()
+        if not taken:
+            return []
+        t_ns, mm = zip(*taken)
+        frame = pd.DataFrame({"t_ns": np.array(t_ns, np.int64), "gripper_opening": np.array(mm) / 1000.0})
+        return list(DISPLACEMENT.to_messages(DISPLACEMENT.name, frame, DISPLACEMENT.name))
+
+
+class _Imu(_Stream):
+    """The IMU's bytes, decoded a whole cycle at a time: the bytes from the first cycle not yet
+    made and the arrival rows (offset of a read's last byte, time) that time them."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.buffer = bytearray()
+        self.base = 0  # the offset in the IMU's byte stream of buffer[0]
+        self.rows: list[tuple[int, int]] = []
+
+    def add(self, data: bytes, t_ns: int) -> None:
+        self._pending.append((data, t_ns))
+
+    def messages(self, final: bool) -> list[Message]:
+        for data, t_ns in self._taken():
+            self.buffer += data
+            self.rows.append((self.base + len(self.buffer) - 1, t_ns))
+        starts = self._cycle_starts()
+        end = len(self.buffer) if final else (starts[-1] if len(starts) > 1 else None)
+        if end is None or not starts or len(self.rows) < 2:
+            return []
+        offsets, times = (np.array(column, np.int64) for column in zip(*self.rows))
+        samples, _ = parse_imu_bin(bytes(self.buffer[starts[0]:end]),
+                                   offset_times=(offsets - (self.base + starts[0]), times))
+        del self.buffer[:end]
+        self.base += end
+        before = [row for row in self.rows if row[0] < self.base]
+        self.rows = before[-1:] + [row for row in self.rows if row[0] >= self.base]  # one row left of the rest
+        return list(IMU.to_messages(IMU.name, samples, IMU.name)) if len(samples) else []
+
+    def _cycle_starts(self) -> list[int]:
+        """Where the buffer's cycles begin: its acceleration packets (as the converter counts cycles)."""
+        buffer, starts, at = bytes(self.buffer), [], 0
+        while (i := buffer.find(HEADER, at)) >= 0 and i + PACKET_SIZE <= len(buffer):
+            if checksum_ok(buffer, i):
+                if buffer[i + 1] == ACCEL:
+                    starts.append(i)
+                at = i + PACKET_SIZE
+            else:
+                at = i + 1
+        return starts
+
+
+class McapSink:
+    """One trial's MCAP episode, written live (see the module docstring)."""
+
+    def __init__(self, path: Path, clock: HostClock) -> None:
+        self.path, self.clock = path, clock
+        self._writer = McapEpisodeWriter(path, live=True)
+        self._streams: list[_Stream] = []
+        self._held: list[tuple[int, int, Message]] = []  # (time, arrival, message): a heap
+        self._count = itertools.count()
+        self.failure: str | None = None
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="record mcap", daemon=True)
+
+    def start(self) -> None:
+        """Starts the writer thread (before the sources)."""
+        self._thread.start()
+
+    def frames(self, k: int) -> _Frames:
+        """Camera k's sink."""
+        self._streams.append(stream := _Frames(k))
+        return stream
+
+    def imu(self) -> _Imu:
+        self._streams.append(stream := _Imu())
+        return stream
+
+    def displacement(self) -> _Displacement:
+        self._streams.append(stream := _Displacement())
+        return stream
+
+    def _run(self) -> None:
+        try:
+            while not self._done.wait(FLUSH_S):
+                self._write(self.clock.now() - round(REORDER_S * 1e9))
+        except Exception as error:  # noqa: BLE001 - every source's data goes here: reported at the stop
+            self.failure = f"{self.path}: {str(error).strip().splitlines()[0] if str(error).strip() else error!r}"
+
+    def _write(self, until_ns: int | None, *, final: bool = False) -> None:
+        """Makes the pending messages, writes those up to ``until_ns`` (``None``: all) in time
+        order as whole chunks, and fsyncs."""
+        for stream in self._streams:
+            for message in stream.messages(final):
+                heapq.heappush(self._held, (message.t_ns, next(self._count), message))
+        due = []
+        while self._held and (until_ns is None or self._held[0][0] <= until_ns):
+            due.append(heapq.heappop(self._held)[2])
+        if due:
+            self._writer.write_all(due)
+            self._writer.flush()
+
+    def finish(self, episode: Episode) -> None:
+        """Once every source has stopped: writes what is left, closes the file, and rewrites it
+        with the episode's phases, info and metadata.
+
+        Raises:
+            OSError: The writer thread had failed (the file holds the chunks written before).
+        """
+        self._done.set()
+        self._thread.join()
+        if self.failure:
+            raise OSError(self.failure)
+        self._write(None, final=True)
+        self._writer.finish(episode)
+        rewrite_mcap_episode(self.path, episode)
