@@ -13,7 +13,7 @@ percentile of |deviation from the median| (the median is the source's constant l
 Alignment: the stamps of the event in the IMU and displacement streams against the white frame's.
 Targets: alignment under one camera frame (33 ms), serial jitter under 5 ms.
 
-    python benchmarks/record.py [--duration S]
+    python benchmarks/record.py [--duration S] [--format raw|mcap]
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+import tactile_data as td  # noqa: E402
 from recordtools import EVENT_MM, FakeDisplacement, FakeWitMotion, camera_video  # noqa: E402
 from tactile_data.converters.witmotion import parse_imu_bin, read_times_csv  # noqa: E402
 from tactile_data.recorders import Port, TrialRecorder, TrialSetup, record_trial  # noqa: E402
@@ -53,9 +54,23 @@ def spread(error_ns: np.ndarray) -> str:
             f"{len(error_ns)} samples")
 
 
+def read_back(trial: Path, written: str) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Frame stamps (``frame``, ``t_ns``), IMU samples and displacement (``t_ns``, ``mm``) as
+    ``convert`` would time them."""
+    if written == "mcap":
+        episode = td.read_episode(trial / f"{trial.name}.mcap")
+        opening = episode.stream("displacement")
+        return (episode.stream("tactip_0"), episode.stream("imu"),
+                pd.DataFrame({"t_ns": opening["t_ns"], "mm": opening["gripper_opening"] * 1000}))
+    times = read_times_csv(trial / "imu.bin.times.csv")
+    samples, _ = parse_imu_bin((trial / "imu.bin").read_bytes(), offset_times=times)
+    return pd.read_csv(trial / "tactip_0.frames.csv"), samples, pd.read_csv(trial / "displacement.csv")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=6.0)
+    parser.add_argument("--format", choices=["raw", "mcap"], default="raw", help="what the recorder writes")
     args = parser.parse_args()
     flash = int(FPS * args.duration / 2)
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -65,7 +80,8 @@ def main() -> None:
         imu, displacement = FakeWitMotion(100.0), FakeDisplacement(100.0)
         imu.start(), displacement.start()
         recorder = TrialRecorder(TrialSetup(tmp / "session", "t", cameras=[str(video)], imu=Port(imu.port, 115200),
-                                            configure_imu=False, displacement=Port(displacement.port, 9600)))
+                                            configure_imu=False, displacement=Port(displacement.port, 9600),
+                                            format=args.format))
         done = threading.Thread(target=record_trial, args=(recorder, args.duration))
         done.start()
         while not recorder.sources or (camera := recorder.sources[0]).replay_start_ns is None:
@@ -77,15 +93,12 @@ def main() -> None:
         imu.stop(), displacement.stop()
         clock, trial = recorder.clock, recorder.folder
 
-        frames = pd.read_csv(trial / "tactip_0.frames.csv")
+        frames, samples, opening = read_back(trial, args.format)
         due = np.array([clock.at(camera.replay_start_ns + round(i * 1e9 / FPS)) for i in frames["frame"]])
-        samples, _ = parse_imu_bin((trial / "imu.bin").read_bytes(),
-                                   offset_times=read_times_csv(trial / "imu.bin.times.csv"))
-        opening = pd.read_csv(trial / "displacement.csv")
         sent = {name: np.array([clock.at(t) for t in device.sent_ns], np.int64)
                 for name, device in (("imu", imu), ("displacement", displacement))}
-        print(f"recorded {args.duration:.0f} s: camera 1280x720 {FPS:.0f} fps (file replayed), IMU and displacement "
-              "100 Hz on pseudo-terminals")
+        print(f"recorded {args.duration:.0f} s ({args.format}): camera 1280x720 {FPS:.0f} fps (file replayed), "
+              "IMU and displacement 100 Hz on pseudo-terminals")
         print(f"  tactip_0      {spread(frames['t_ns'].to_numpy() - due)}")
         imu_errors = errors(samples["t_ns"].to_numpy(), sent["imu"])
         print(f"  imu           {spread(imu_errors)} (target: jitter < 5 ms)")

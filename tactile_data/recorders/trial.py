@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -39,6 +40,10 @@ from tactile_data.recorders.source import HostClock, Source
 __all__ = ["FORMATS", "Port", "RecordError", "TrialRecorder", "TrialSetup", "parse_port"]
 
 FORMATS = ("raw", "mcap")
+# How long a thread may hold the GIL while another waits for it (Python's default: 5 ms). The MCAP
+# writer thread's bursts (messages, chunks) made the sources wait that long to stamp a read
+# (benchmarks/record.py --format mcap: 5-21 ms at the worst, under 4-5 ms with this).
+SWITCH_INTERVAL_S = 0.0005
 
 
 class RecordError(ValueError):
@@ -126,6 +131,7 @@ class TrialRecorder:
     meta: dict[str, Any] = field(init=False, default_factory=dict)
     sink: McapSink | None = field(init=False, default=None)
     episode: Episode | None = field(init=False, default=None)  # --format mcap: what the file says
+    _switch_interval: float = field(init=False, default=0.005)
 
     def start(self) -> None:
         """Creates the trial folder and ``trial.json`` (interrupted), then starts every source.
@@ -156,6 +162,8 @@ class TrialRecorder:
         if setup.imu is not None:
             self.meta["imu_rate_hz"] = setup.imu_rate_hz
         self._write_meta()
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         if self.sink is not None:
             self.sink.start()
         for source in self.sources:
@@ -242,6 +250,7 @@ class TrialRecorder:
                     clean = False
             self.meta["interrupted"] = not clean
             self._write_meta()
+            sys.setswitchinterval(self._switch_interval)
         return failures
 
     def set_label(self, label: str) -> None:
