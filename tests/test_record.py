@@ -138,6 +138,30 @@ def test_a_killed_mcap_recording_keeps_its_whole_chunks_and_converts(tmp_path, d
         assert killed_ns - last < 1e9, f"{stream} lost {(killed_ns - last) / 1e9:.2f} s"
 
 
+def test_a_full_disk_under_an_mcap_recording_is_reported_and_its_whole_chunks_convert(tmp_path, devices):
+    imu, displacement = devices
+    video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
+    session = tmp_path / "session"
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
+
+    done = subprocess.run([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
+                           "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
+                           "--duration", "2.5", "--format", "mcap"], preexec_fn=limited, capture_output=True, text=True)
+    assert done.returncode == 1
+    (warning,) = done.stderr.splitlines()
+    assert warning.startswith("warning: mcap: ") and "t1.mcap" in warning
+    trial = session / "t1"
+    meta = json.loads((trial / "trial.json").read_text())
+    assert meta["interrupted"] is True and "mcap" in meta["recorder"]["ended"]
+    assert (trial / "t1.mcap").stat().st_size <= 40_000
+    assert convert(session, tmp_path / "out").failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    assert len(episode.stream("tactip_0")) > 0 and any("cut short" in note.text for note in episode.report)
+
+
 def test_a_camera_that_gives_decoded_frames_is_stored_as_jpeg(tmp_path):
     video = camera_video(tmp_path / "camera.mp4", 90, codec="mp4v")
     session = tmp_path / "session"

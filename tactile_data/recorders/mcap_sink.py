@@ -41,6 +41,7 @@ class _Stream:
 
     def __init__(self) -> None:
         self._pending: deque[tuple[Any, ...]] = deque()
+        self.lost = 0  # samples that came after the file failed
 
     def _taken(self) -> list[tuple[Any, ...]]:
         pending, taken = self._pending, []
@@ -159,6 +160,9 @@ class McapSink:
                 self._write(self.clock.now() - round(REORDER_S * 1e9))
         except Exception as error:  # noqa: BLE001 - every source's data goes here: reported at the stop
             self.failure = f"{self.path}: {str(error).strip().splitlines()[0] if str(error).strip() else error!r}"
+            while not self._done.wait(FLUSH_S):  # nothing more can be written: samples are not held
+                for stream in self._streams:
+                    stream.lost += len(stream._taken())
 
     def _write(self, until_ns: int | None, *, final: bool = False) -> None:
         """Makes the pending messages, writes those up to ``until_ns`` (``None``: all) in time
@@ -184,6 +188,9 @@ class McapSink:
         self._thread.join()
         if self.failure:
             raise OSError(self.failure)
-        self._write(None, final=True)
-        self._writer.finish(episode)
+        try:
+            self._write(None, final=True)
+            self._writer.finish(episode)
+        except OSError as error:
+            raise OSError(f"{self.path}: {error.strerror or error}") from None
         rewrite_mcap_episode(self.path, episode)

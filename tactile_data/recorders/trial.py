@@ -220,7 +220,8 @@ class TrialRecorder:
         """``3.2 s | tactip_0 30.0/s | imu 100.0/s, 1 dropped | ...``"""
         elapsed = max(self.elapsed_s, 1e-9)
         marks = "".join(f" | {phase} at {(t - self.started_ns) / 1e9:.1f} s" for phase, t in self.marks.items())
-        return f"{elapsed:.1f} s | " + " | ".join(source.status(elapsed) for source in self.sources) + marks
+        failed = f" | FAILED: {self.sink.failure}" if self.sink is not None and self.sink.failure else ""
+        return f"{elapsed:.1f} s | " + " | ".join(source.status(elapsed) for source in self.sources) + marks + failed
 
     def stop(self, *, clean: bool = True) -> dict[str, str]:
         """Stops every source and waits for it to close its files; writes ``phases.json`` from
