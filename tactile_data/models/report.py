@@ -5,6 +5,7 @@ the previous report or none, never half of one."""
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -68,9 +69,26 @@ class Report:
             finally:
                 plt.close(figure)
             written.append(out / name)
-        for name, text in (("metrics.json", json.dumps(self.metrics, indent=1, sort_keys=True) + "\n"),
+        for name, text in (("metrics.json", to_json(self.metrics)),
                            ("report.md", "\n\n".join(self.parts) + "\n")):
             with atomic_path(out / name) as tmp:
                 tmp.write_text(text, encoding="utf-8")
             written.append(out / name)
         return written
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every float that is not finite (a diverged loss, an undefined F1) as ``None``."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def to_json(value: Any) -> str:
+    """Strict JSON (no ``NaN`` or ``Infinity``, which most parsers refuse: they become ``null``),
+    indented, keys sorted, one final newline."""
+    return json.dumps(_finite(value), indent=1, sort_keys=True, allow_nan=False) + "\n"

@@ -26,7 +26,7 @@ from tactile_data.models.klr import KernelLogisticRegression, PrototypeKLR
 from tactile_data.models.klr_analysis import backward_elimination, loo_object_cv, mds
 from tactile_data.models.metrics import classification_metrics
 from tactile_data.models.ndconv_net import PRESETS, NDConvNet
-from tactile_data.models.report import Report, markdown_table
+from tactile_data.models.report import Report, markdown_table, to_json
 from tactile_data.models.robustness import robustness
 from tactile_data.models.sequence_net import TaxelSequenceNet
 from tactile_data.models.training import CHECKPOINT, TrainConfig, predict, train
@@ -80,7 +80,7 @@ class Settings:
 
 def _write_json(path: Path, value: Any) -> None:
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(value, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        tmp.write_text(to_json(value), encoding="utf-8")
 
 
 def _read_model(folder: Path, kind: str) -> dict[str, Any]:
@@ -179,7 +179,8 @@ def _train_network(kind: str, root: Path, out: Path, settings: Settings,
     config = _config(settings, **spec.defaults)
     losses = train(model, dataset, out, key=spec.key, config=config, progress=progress)
     return {"architecture": architecture, "losses": losses, "train_episodes": len(dataset),
-            "parameters": sum(p.numel() for p in model.parameters()), "optimiser": asdict(config)}, dataset
+            "parameters": sum(p.numel() for p in model.parameters()), "optimiser": asdict(config),
+            **({"channels": dataset.channels} if kind == "sequence" else {})}, dataset
 
 
 def _load_network(kind: str, folder: Path, info: dict[str, Any]) -> torch.nn.Module:
@@ -298,9 +299,25 @@ def train_model(kind: str, root: str | Path, out: str | Path, settings: Settings
 
 # --- evaluation --------------------------------------------------------------------------------
 
-def _name(folder: Path, info: dict[str, Any]) -> str:
-    preset = info["settings"].get("preset")
-    return f"{folder.name} ({preset})" if preset else folder.name
+def _few(names: Sequence[str]) -> str:
+    """A list of channel names, shortened for one line."""
+    return f"{len(names)} ({', '.join(names[:3])}{', ...' if len(names) > 3 else ''})"
+
+
+def _names(runs: Sequence[tuple[Path, dict[str, Any]]]) -> list[str]:
+    """Each model's name in the report: its folder's name (and preset); the whole path where two
+    folders share a name, so that no model's results replace another's.
+
+    Raises:
+        ModelError: One folder is given twice.
+    """
+    folders = [folder.resolve() for folder, _ in runs]
+    if len(set(folders)) < len(folders):
+        raise ModelError(f"{next(f for f in folders if folders.count(f) > 1)}: given twice as --model")
+    bases = [folder.name for folder, _ in runs]
+    names = [str(folder) if bases.count(folder.name) > 1 else folder.name for folder, _ in runs]
+    return [f"{name} ({preset})" if (preset := info["settings"].get("preset")) else name
+            for name, (_, info) in zip(names, runs)]
 
 
 def _loss_figure(runs: Sequence[tuple[str, dict[str, Any]]]) -> Callable[[Any], None]:
@@ -319,19 +336,22 @@ def _evaluate_networks(kind: str, root: Path, folders: Sequence[Path], progress:
     rows: list[list[Any]] = []
     metrics: dict[str, Any] = {}
     report = Report(f"{kind} evaluation on {root}", {"kind": kind, "dataset": str(root.resolve()), "models": metrics})
-    for folder, info in runs:
+    for name, (folder, info) in zip(_names(runs), runs):
         settings = Settings(**info["settings"])
         model = _load_network(kind, folder, info)
         dataset = NETWORKS[kind].data(root, "test", settings, progress, split_file=folder / SPLIT_FILE)
         if not len(dataset):
             raise ValueError(f"{root}: none of its episodes is in the test split of {folder}")
+        trained_on = info["result"].get("channels")
+        if trained_on is not None and dataset.channels != trained_on:
+            raise ValueError(f"{root}: its sequences have the channels {_few(dataset.channels)}, {folder} was "
+                             f"trained on {_few(trained_on)}")
         config = TrainConfig(batch_size=info["result"]["optimiser"]["batch_size"])
         if kind == "ndconv":
             results = robustness(model, dataset, config, progress=progress)
         else:
             labels, stable = predict(model, dataset, key=NETWORKS[kind].key, config=config, progress=progress)
             results = {"clean": classification_metrics(labels, stable > 0.5)}
-        name = _name(folder, info)
         metrics[name] = {"model": str(folder), "settings": info["settings"], "split": settings.split_by,
                          "test_episodes": len(dataset), "parameters": info["result"]["parameters"],
                          "conditions": results}
@@ -350,7 +370,7 @@ def _evaluate_networks(kind: str, root: Path, folders: Sequence[Path], progress:
     report.section("F1 (stable) and confusion", "Confusion: [[unstable→unstable, unstable→stable], "
                    "[stable→unstable, stable→stable]] on the clean test split.",
                    markdown_table(["model", "F1", "confusion"], f1_rows))
-    report.figure("training_loss.png", "training loss", _loss_figure([(_name(f, i), i) for f, i in runs]))
+    report.figure("training_loss.png", "training loss", _loss_figure(list(zip(_names(runs), (i for _, i in runs)))))
     return report
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from tactile_data.cli import main
 from tactile_data.models.metrics import classification_metrics
+from tactile_data.models.report import to_json
 from tactile_data.models.robustness import CONDITIONS
 from tactile_data.models.runs import ModelError, Settings, _load_klr, _load_network, evaluate_models, train_model
 from tactile_data.models.training import TrainConfig, predict
@@ -51,6 +52,23 @@ def test_ndconv_trains_resumes_and_its_report_holds_the_models_own_predictions(e
     assert entry["conditions"]["clean"] == classification_metrics(labels, stable > 0.5)
     report = (tmp_path / "report" / "report.md").read_text()
     assert "| ndconv (small) | object | 2 |" in report and "alpha=0.4" in report and "beta=0.08" in report
+
+
+def test_reports_are_strict_json_where_a_number_is_not_finite():
+    assert json.loads(to_json({"loss": [0.5, float("nan")], "f1": float("inf"), "n": 3})) == {
+        "loss": [0.5, None], "f1": None, "n": 3}
+
+
+def test_models_of_one_folder_name_keep_their_own_results(exo, tmp_path):
+    first, second = tmp_path / "a" / "model", tmp_path / "b" / "model"
+    for folder, seed in ((first, 0), (second, 1)):
+        train_model("ndconv", exo, folder, Settings(epochs=1, size=16, seed=seed), progress=False)
+    evaluate_models("ndconv", exo, [first, second], tmp_path / "report", progress=False)
+    models = json.loads((tmp_path / "report" / "metrics.json").read_text())["models"]
+    assert set(models) == {f"{first} (small)", f"{second} (small)"}
+    assert [models[name]["model"] for name in sorted(models)] == [str(first), str(second)]
+    with pytest.raises(ModelError, match="given twice"):
+        evaluate_models("ndconv", exo, [first, tmp_path / "a" / ".." / "a" / "model"], tmp_path / "r2", progress=False)
 
 
 def test_a_folder_of_another_model_or_an_unfinished_one_is_refused(exo, tmp_path):
@@ -134,3 +152,9 @@ def test_the_sequence_network_trains_and_evaluates_on_barrett(tmp_path):
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert metrics["models"]["seq"]["split"] == "random"
     assert metrics["models"]["seq"]["test_episodes"] == 5 - info["result"]["train_episodes"] > 0
+    # another hand's sequences (another channel layout) are refused, not fed to the model
+    other = tmp_path / "robotiq"
+    other.mkdir()
+    robotiq = converted(other, synth_robotiq_session, 5)  # trial_000 ... trial_004: the split's episode ids
+    with pytest.raises(ValueError, match="trained on 75"):
+        evaluate_models("sequence", robotiq, [tmp_path / "seq"], tmp_path / "r2", progress=False)
