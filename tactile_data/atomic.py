@@ -21,7 +21,7 @@ from pathlib import Path
 
 __all__ = ["DiskFull", "Stage", "TEMPORARY", "atomic_path", "fsync_folder", "remove_stale_temporaries"]
 
-TEMPORARY = re.compile(r"\.~td\.(\d+)\.\d+\.tmp")
+TEMPORARY = re.compile(r"\.~td\.\d+\.\d+\.tmp")
 SIGNALS = {signal.SIGINT, signal.SIGTERM}
 _counter = itertools.count()
 
@@ -185,30 +185,16 @@ def atomic_path(path: Path, stage: Stage | None = None) -> Iterator[Path]:
             stage.discard()
 
 
-def remove_stale_temporaries(folders: Iterable[Path], *, orphans_only: bool = False) -> int:
+def remove_stale_temporaries(folders: Iterable[Path]) -> int:
     """Removes the temporaries of :func:`atomic_path` that an interrupted run left directly in
     ``folders`` (never anything else, never deeper); returns how many. Call it only while
-    holding the output's lock, or with ``orphans_only``: then only those whose process is gone
-    (killed while writing), which no live writer owns."""
+    holding the output's lock."""
     removed = 0
     for folder in folders:
         if not folder.is_dir():
             continue
         for path in folder.iterdir():
-            match = TEMPORARY.fullmatch(path.name)
-            if (match and path.is_file() and not path.is_symlink()
-                    and not (orphans_only and _alive(int(match[1])))):
+            if TEMPORARY.fullmatch(path.name) and path.is_file() and not path.is_symlink():
                 path.unlink(missing_ok=True)
                 removed += 1
     return removed
-
-
-def _alive(pid: int) -> bool:
-    """Whether a process with this id exists (a reused id counts as alive: nothing is removed)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

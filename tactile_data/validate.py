@@ -35,12 +35,15 @@ from tactile_data.streams import (
     EPISODE_INFO,
     KINDS,
     STREAM_TABLES,
+    TAXELS,
     find_kind,
     is_frame_stream,
     stream_of_topic,
     table_of_stream,
     view_of_topic,
 )
+
+PAD_IMAGE = TAXELS.views[0]
 
 __all__ = ["convert_output", "validate", "validate_dataset", "validate_mcap", "validate_outputs"]
 
@@ -120,9 +123,17 @@ class _MessageChecks:
             self.bad[f"{channel.topic}: messages out of time order with the file's other topics"] += 1
         self.last[channel.topic] = message.log_time
         self.last_in_file = max(self.last_in_file, message.log_time)
+        if schema.name == PAD_IMAGE.type and PAD_IMAGE.matches(channel.topic) and not _is_pad_image(msg):
+            self.bad[f"{channel.topic}: not a 32FC1 little-endian image whose data fills height x step"] += 1
 
     def problems(self, name: str) -> list[str]:
         return [f"{name}: {what} ({count} messages)" for what, count in self.bad.items()]
+
+
+def _is_pad_image(msg: Any) -> bool:
+    """A taxel pad's heat map as CONTRACT §4 has it: ``32FC1``, little endian, rows of 4 bytes a cell."""
+    return (msg.encoding == "32FC1" and msg.is_bigendian == 0 and msg.step == 4 * msg.width
+            and len(msg.data) == msg.height * msg.step)
 
 
 @dataclass

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import collections
-import os
 import shutil
-import subprocess
-import sys
 
 import numpy as np
+import pandas as pd
 import pytest
 from rerun.chunk import RrdReader
 
@@ -17,6 +15,7 @@ from tactile_data.cli import main
 from tactile_data.features import pad_moments
 from tactile_data.synth.barrett import synth_barrett_session
 from tactile_data.synth.exo import synth_exo_session
+from tactile_data.viewer import save
 from torchtools import converted
 
 
@@ -125,17 +124,32 @@ def test_an_unreadable_episode_is_skipped_with_a_warning_and_exit_1(exo, tmp_pat
     data = bytearray(damaged.read_bytes())
     data[len(data) // 2] ^= 0xFF  # a flipped bit in the middle: a CRC no longer matches
     damaged.write_bytes(bytes(data))
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
-    orphan, live = tmp_path / f".~td.{dead.pid}.0.tmp", tmp_path / f".~td.{os.getpid()}.999.tmp"
-    orphan.write_bytes(b"left by a killed view"), live.write_bytes(b"being written")
+    (copy / "episodes" / "folder.mcap").mkdir()  # not a file at all
     out = tmp_path / "rest.rrd"
     assert main(["view", str(copy), "--save", str(out), "--quiet"]) == 1
     captured = capsys.readouterr()
-    (warning,) = captured.err.splitlines()
-    assert warning.startswith(f"warning: {damaged}: ") and warning.endswith("(skipped)")
-    assert "1 unreadable, skipped" in captured.out
+    folder, damage = captured.err.splitlines()
+    assert folder.startswith(f"warning: {copy / 'episodes' / 'folder.mcap'}: cannot be read")
+    assert damage.startswith(f"warning: {damaged}: ") and damage.endswith("(skipped)")
+    assert "2 unreadable, skipped" in captured.out
     assert [r.recording_id for r in RrdReader(out).recordings()] == ["trial_001"]
-    assert not orphan.exists() and live.exists()  # only a temporary whose writer is gone is removed
     assert main(["view", str(damaged), "--save", str(tmp_path / "none.rrd")]) == 2
     assert capsys.readouterr().err.splitlines()[-1] == f"error: {damaged}: no readable episode (1 skipped)"
+
+
+def test_a_pad_that_changes_its_grid_is_drawn_in_each_and_names_stay_one_entity(tmp_path):
+    t0 = 1_700_000_000_000_000_000
+    taxels = pd.DataFrame({"t_ns": [t0, t0 + 10_000_000, t0, t0 + 10_000_000], "pad": ["palm pad"] * 2 + ["f1"] * 2,
+                           "rows": np.int16([2, 3, 1, 1]), "cols": np.int16([3, 2, 2, 2]),
+                           "values": [np.arange(6, dtype=np.float32)] * 2 + [np.ones(2, np.float32)] * 2})
+    episode = td.Episode(episode_id="e", source="barrett", sources={"taxels": taxels.sort_values("t_ns")})
+    out = tmp_path / "e.rrd"
+    save([episode], out)
+    (store,) = RrdReader(out).recordings()
+    rows, _, columns = contents(out, store)
+    palm = "/taxels/palm\\ pad"
+    assert rows[palm] == 2 and rows["/taxels/f1"] == 2  # one entity, the space escaped
+    formats = [f for chunk in RrdReader(out).stream(store=store) if chunk.entity_path == palm and not chunk.is_static
+               for [f] in chunk.to_record_batch().to_pydict().get("DepthImage:format", [])]
+    assert [(f["height"], f["width"]) for f in formats] == [(2, 3), (3, 2)]  # each sample in its own grid
+    assert "/moments/palm\\ pad" not in rows and rows["/moments/f1"] == 2  # moments only of one grid

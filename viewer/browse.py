@@ -16,7 +16,7 @@ from pathlib import Path
 import rerun as rr
 
 from tactile_data import read_episode
-from tactile_data.atomic import atomic_path, remove_stale_temporaries
+from tactile_data.atomic import atomic_path
 from tactile_data.episode import Episode
 from tactile_data.errors import EpisodeFileError
 from tactile_data.formats.parquet_dataset import open_dataset
@@ -77,10 +77,12 @@ def episodes_at(path: Path, selection: Selection = Selection(), *,
             if episode is not None:
                 for stream in episode.streams:
                     episode.stream(stream)
-        except EpisodeFileError as error:
+        except (EpisodeFileError, OSError) as error:
+            problem = error if isinstance(error, EpisodeFileError) else EpisodeFileError(
+                Path(error.filename or path), f"cannot be read ({error.strerror or error})")
             if on_error is None:
-                raise
-            on_error(error)
+                raise problem from None
+            on_error(problem)
             continue
         if episode is not None:
             yield episode
@@ -118,15 +120,19 @@ def save(episodes: Iterable[Episode], out: Path, *, on_episode: Callable[[str], 
     Raises:
         NoEpisode: No episode was chosen.
     """
-    remove_stale_temporaries([out.parent], orphans_only=True)
     with tempfile.TemporaryDirectory(prefix="tactile-view-") as work:  # the system's: cleared by it after a kill
         parts: list[Path] = []
         for episode in episodes:
             part = Path(work) / f"{len(parts)}.rrd"
             rec = recording(episode)
-            rec.save(part)
-            _log(rec, episode)
-            rec.disconnect()
+            try:
+                rec.save(part)
+                _log(rec, episode)
+                rec.disconnect()
+            except RuntimeError as error:  # the SDK's file writer stopped: the temporary folder is full
+                raise OSError(f"cannot write the recordings in {work} ({str(error).strip().splitlines()[0]}; "
+                              f"{shutil.disk_usage(work).free // 2**20} MiB free there: set TMPDIR to a "
+                              "larger folder)") from None
             parts.append(part)
             on_episode(episode.episode_id)
         if not parts:

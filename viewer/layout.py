@@ -8,6 +8,7 @@ import rerun.blueprint as rrb
 
 from tactile_data.episode import Episode
 from tactile_data.streams import is_frame_stream
+from tactile_data.viewer.record import pad_path
 
 __all__ = ["blueprint"]
 
@@ -17,7 +18,8 @@ def _pads(episode: Episode) -> rrb.Container:
     Robotiq's ``f1_distal`` above ``f1_intermediate``), the palm and single pads beside them."""
     fingers: dict[str, list[rrb.View]] = {}
     for pad in episode.stream("taxels")["pad"].drop_duplicates().astype(str):
-        fingers.setdefault(pad.split("_")[0], []).append(rrb.Spatial2DView(origin=f"/taxels/{pad}", name=pad))
+        fingers.setdefault(pad.split("_")[0], []).append(rrb.Spatial2DView(origin=f"/taxels/{pad_path(pad)}",
+                                                                           name=pad))
     return rrb.Horizontal(*(rrb.Vertical(*views) if len(views) > 1 else views[0] for views in fingers.values()))
 
 

@@ -22,7 +22,7 @@ from tactile_data.episode import Episode
 from tactile_data.features import is_fingertip, moment_names, pad_moments
 from tactile_data.streams import is_frame_stream
 
-__all__ = ["IMU_SERIES", "application_id", "log_episode", "properties"]
+__all__ = ["IMU_SERIES", "application_id", "log_episode", "pad_path", "properties"]
 
 MEDIA_TYPES = {"jpeg": "image/jpeg", "png": "image/png"}
 # IMU series: entity (unit in the name) -> the columns it plots
@@ -122,22 +122,32 @@ def _taxels(rec: rr.RecordingStream, episode: Episode, clock: _Clock) -> None:
     """Each pad as a heat map of its grid and its moment features (Hyttinen et al.) as series;
     the hand's closing, where the features are taken, as a text log line."""
     for pad, rows in episode.stream("taxels").groupby("pad", sort=False):
-        height, width = int(rows["rows"].iloc[0]), int(rows["cols"].iloc[0])
-        path = f"taxels/{pad}"
-        rec.log(path, rr.DepthImage.from_fields(
-            format=rr.components.ImageFormat(width=width, height=height, color_model="L", channel_datatype="F32"),
-            colormap="turbo", meter=1.0, depth_range=_range(rows["values"])), static=True)
+        part = pad_path(str(pad))
+        shapes = list(zip(rows["rows"].astype(int), rows["cols"].astype(int)))
+        formats = [rr.components.ImageFormat(width=w, height=h, color_model="L", channel_datatype="F32")
+                   for h, w in dict.fromkeys(shapes)]
+        rec.log(f"taxels/{part}", rr.DepthImage.from_fields(format=formats[0], colormap="turbo", meter=1.0,
+                                                           depth_range=_range(rows["values"])), static=True)
         buffers = [np.ascontiguousarray(v, np.float32).view(np.uint8) for v in rows["values"]]  # raw F32 bytes
-        rec.send_columns(path, indexes=clock.at(rows["t_ns"]), columns=rr.DepthImage.columns(buffer=buffers))
-        if all(b.size == 4 * height * width for b in buffers):  # a pad whose values fill its grid
+        columns = rr.DepthImage.columns(buffer=buffers) if len(formats) == 1 else rr.DepthImage.columns(
+            buffer=buffers, format=[rr.components.ImageFormat(width=w, height=h, color_model="L",
+                                                              channel_datatype="F32") for h, w in shapes])
+        rec.send_columns(f"taxels/{part}", indexes=clock.at(rows["t_ns"]), columns=columns)
+        (height, width), *others = dict.fromkeys(shapes)
+        if not others and all(b.size == 4 * height * width for b in buffers):  # one grid, filled: its moments
             grids = np.stack([b.view(np.float32) for b in buffers]).reshape(-1, height, width)
             fingertip = is_fingertip(str(pad), episode.meta)
-            _series(rec, f"moments/{pad}", clock, rows["t_ns"], pad_moments(grids, 1 if fingertip else 0),
+            _series(rec, f"moments/{part}", clock, rows["t_ns"], pad_moments(grids, 1 if fingertip else 0),
                     tuple(f"{pad}.{m}" for m in moment_names(fingertip)))
     closed = episode.meta.get("closed_ns")
     if isinstance(closed, int):
         rec.send_columns("episode", indexes=clock.at([closed]), columns=rr.TextLog.columns(
             text=["hand closed: the moment features are taken here"], level=["INFO"]))
+
+
+def pad_path(pad: str) -> str:
+    """A pad's name as one entity path part (a space or ``/`` in it kept, escaped)."""
+    return str(rr.escape_entity_path_part(pad))
 
 
 def _phases(rec: rr.RecordingStream, episode: Episode, clock: _Clock) -> None:

@@ -10,9 +10,11 @@ and come back as NaN.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
-from collections.abc import Callable, Iterator
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -32,7 +34,7 @@ __all__ = [
     "frame_message",
     "frames_from_messages",
     "ns_of",
-    "pad_image_topic",
+    "pad_image_topics",
     "phase_messages",
     "sample_starts",
     "time_of",
@@ -257,11 +259,21 @@ def _joints_from_messages(stream: str, messages: dict[str, list[Any]], sequences
     }))
 
 
-def pad_image_topic(pad: str) -> str:
-    """The topic of a pad's heat map (``/taxels/<pad>/image``); characters that a ROS name
-    cannot hold become ``_``."""
-    name = re.sub(r"[^A-Za-z0-9_]", "_", pad)
-    return TAXELS.views[0].of(TAXELS.name, pad=name if name[:1].isalpha() else f"pad_{name}")
+def _token(pad: str) -> str:
+    """A pad's name as a ROS 2 name token: letters, digits and single ``_``, a letter first."""
+    token = re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9_]", "_", pad)).strip("_")
+    return token if token[:1].isalpha() else f"pad_{token}".rstrip("_")
+
+
+def pad_image_topics(pads: Iterable[str]) -> dict[str, str]:
+    """Each pad's heat-map topic, ``/taxels/<pad>/image``, the name made a valid ROS 2 token;
+    pads whose names make the same token get a suffix from a hash of their own name (the same
+    in every episode)."""
+    tokens = {pad: _token(pad) for pad in dict.fromkeys(pads)}
+    shared = Counter(tokens.values())
+    return {pad: TAXELS.views[0].of(TAXELS.name, pad=token if shared[token] == 1 else
+                                    f"{token}_{hashlib.sha1(pad.encode()).hexdigest()[:6]}")
+            for pad, token in tokens.items()}
 
 
 def _has_image(rows: int, cols: int, count: int) -> bool:
@@ -287,7 +299,8 @@ def _taxel_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Me
         arrays = [flat[:, end - count:end] for (*_, count), end in zip(grids, ends)]
         stamps = t[starts]
         columns = [(topic.name, topic.type, template.fill(stamps, {f"values{k}": a for k, a in enumerate(arrays)}))]
-        columns += [(pad_image_topic(name), image,
+        topics = pad_image_topics(name for name, *_ in grids)
+        columns += [(topics[name], image,
                      float_image_template(frame_id, rows, cols).fill(stamps, {"pixels": a}))
                     for (name, rows, cols, count), a in zip(grids, arrays) if _has_image(rows, cols, count)]
         for i, ts in enumerate(stamps.tolist()):
@@ -295,6 +308,7 @@ def _taxel_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Me
         return
     types = _types()
     array, pad, picture = types[topic.type], types["tactile_msgs/msg/TaxelPad"], types[image]
+    topics = pad_image_topics(map(str, names))
     for rows in _slices(starts, len(t)):
         ts = int(t[rows.start])
         pads = [pad(name=names[i], rows=int(rows_[i]), cols=int(cols_[i]), values=np.asarray(values[i], np.float32))
@@ -302,7 +316,7 @@ def _taxel_messages(stream: str, df: pd.DataFrame, frame_id: str) -> Iterator[Me
         yield Message(ts, topic.name, topic.type, array(header=_header(ts, frame_id), pads=pads))
         for p in pads:
             if _has_image(p.rows, p.cols, len(p.values)):
-                yield Message(ts, pad_image_topic(p.name), image, picture(
+                yield Message(ts, topics[str(p.name)], image, picture(
                     header=_header(ts, frame_id), height=p.rows, width=p.cols, encoding="32FC1", is_bigendian=0,
                     step=4 * p.cols, data=p.values.astype("<f4").view(np.uint8)))
 

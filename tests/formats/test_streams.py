@@ -4,6 +4,7 @@ NaN for lost IMU vectors, a bag's frame_id, empty JointState arrays, time-ordere
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader
@@ -26,6 +29,7 @@ from tactile_data.formats.tables import table_names
 from tactile_data.info import describe
 from tactile_data.locate import locate
 from tactile_data.ros.messages import Message as OurMessage
+from tactile_data.ros.messages import pad_image_topics
 from tactile_data.ros.typestore import typestore
 from tactile_data.streams import (
     DATASET_TABLES,
@@ -232,7 +236,7 @@ def test_each_pad_is_also_a_32fc1_image_that_is_not_read_back(tmp_path, varying)
             images.setdefault(topic, []).append(m)
     # a pad that does not fill its grid has no image; a name that a ROS topic cannot hold is mended
     assert sorted(images) == ["/taxels/f1/image", "/taxels/palm_pad/image"]
-    assert len(images["/taxels/f1/image"]) == 3 if varying else 2
+    assert len(images["/taxels/f1/image"]) == (3 if varying else 2)
     for topic, (_, rows, cols, values) in (("/taxels/f1/image", pads[0]), ("/taxels/palm_pad/image", pads[1])):
         for m in images[topic]:
             assert (m.height, m.width, m.encoding, m.step, m.is_bigendian) == (rows, cols, "32FC1", 4 * cols, 0)
@@ -241,6 +245,21 @@ def test_each_pad_is_also_a_32fc1_image_that_is_not_read_back(tmp_path, varying)
     back = td.read_episode(path)
     assert back.streams == ["taxels"]
     pd.testing.assert_frame_equal(back.stream("taxels"), taxels, check_dtype=False)
+
+
+@given(st.lists(st.text(max_size=8), max_size=8))
+def test_pad_image_topics_are_distinct_valid_ros_names(pads):
+    topics = pad_image_topics(pads)
+    assert set(topics) == set(pads) and len(set(topics.values())) == len(topics)
+    for topic in topics.values():  # ROS 2: tokens of letters, digits and single underscores, a letter first
+        assert re.fullmatch(r"/taxels/[A-Za-z](?:[A-Za-z0-9]|_(?!_))*(?<!_)/image", topic), topic
+    assert pad_image_topics(pads) == topics  # the same in every episode
+
+
+def test_pads_whose_names_mend_alike_get_topics_of_their_own():
+    topics = pad_image_topics(["f1 a", "f1-a", "f1", "拇指"])
+    assert topics["f1"] == "/taxels/f1/image" and topics["拇指"] == "/taxels/pad/image"
+    assert topics["f1 a"] != topics["f1-a"] and all(topics[p].startswith("/taxels/f1_a_") for p in ("f1 a", "f1-a"))
 
 
 @pytest.fixture
@@ -301,3 +320,20 @@ def test_validate_finds_a_stream_topic_of_the_wrong_type(tmp_path, episode):
     problems = validate_mcap(path)
     assert "x.mcap: /imu carries std_msgs/msg/Header, not sensor_msgs/msg/Imu" in problems
     assert "x.mcap: /tactip_3/image carries std_msgs/msg/Header, not sensor_msgs/msg/CompressedImage" in problems
+
+
+def test_validate_finds_a_pad_image_that_is_not_the_pads_grid(tmp_path, episode):
+    path = tmp_path / "x.mcap"
+    types = typestore().types
+    header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=1, nanosec=0),
+                                          frame_id="taxels")
+    image = types["sensor_msgs/msg/Image"]
+    good = image(header=header, height=2, width=2, encoding="32FC1", is_bigendian=0, step=8,
+                 data=np.zeros(4, "<f4").view(np.uint8))
+    bad = image(header=header, height=4, width=4, encoding="rgb8", is_bigendian=1, step=1, data=np.zeros(3, np.uint8))
+    with McapEpisodeWriter(path) as writer:
+        writer.write(OurMessage(10**9, "/taxels/ok/image", "sensor_msgs/msg/Image", good))
+        writer.write(OurMessage(10**9, "/taxels/broken/image", "sensor_msgs/msg/Image", bad))
+        writer.finish(dataclasses.replace(episode, episode_id="x"))
+    assert validate_mcap(path) == [
+        "x.mcap: /taxels/broken/image: not a 32FC1 little-endian image whose data fills height x step (1 messages)"]
