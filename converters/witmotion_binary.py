@@ -29,7 +29,7 @@ from tactile_data.converters.witmotion_packets import (
 from tactile_data.converters.witmotion_samples import INT64_MAX, ImuError, ImuReport, clipped, rate_times, sample_table
 from tactile_data.stamps import jump_outliers
 
-__all__ = ["forward_rows", "parse_imu_bin", "read_times_csv"]
+__all__ = ["cycle_starts", "forward_rows", "parse_imu_bin", "read_times_csv"]
 
 
 TIMES_ROW = re.compile(r"(\d+)\s*,\s*(\d+)")
@@ -181,6 +181,17 @@ def _cycle_starts(ptype: np.ndarray) -> np.ndarray:
                 seen = 0
             seen |= bit
     return starts
+
+
+def cycle_starts(data: bytes) -> tuple[np.ndarray, int]:
+    """Where the update cycles of raw WitMotion bytes begin, as :func:`parse_imu_bin` cuts them
+    (byte offsets), and how many packets failed their checksum: for readers of a live stream,
+    which decode the whole cycles (all but the last) as the bytes come."""
+    buf = np.frombuffer(data, dtype=np.uint8)
+    starts, bad_checksum = _scan(buf)
+    if not len(starts):
+        return starts, bad_checksum
+    return starts[_cycle_starts(buf[starts + 1].astype(np.int64))], bad_checksum
 
 
 def _chip_time_ns(payload: np.ndarray) -> np.ndarray:

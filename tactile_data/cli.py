@@ -8,6 +8,7 @@ shows tracebacks.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -263,7 +264,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         failures = record_trial(recorder, args.duration)
     except (RecordError, ValueError) as error:
         raise CliError(str(error)) from None
-    print(recorder.status())
+    print(recorder.status(average=True))
     for source, failure in failures.items():
         _warn(f"{source}: {failure} (the other sources recorded on)")
     print(f"recorded {recorder.folder}" + (f"; {len(failures)} source(s) failed" if failures else "")
@@ -360,6 +361,13 @@ def _positive(value: str) -> int:
     number = int(value)
     if number < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, not {number}")
+    return number
+
+
+def _seconds(value: str) -> float:
+    number = float(value)
+    if not (math.isfinite(number) and number > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, not {value}")
     return number
 
 
@@ -470,7 +478,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--object", help="the object grasped")
     p.add_argument("--label", choices=["stable", "unstable"], help="the outcome (else asked at the end)")
     p.add_argument("--operator", help="who recorded it")
-    p.add_argument("--duration", type=float, metavar="S", help="record unattended for S seconds (no keyboard)")
+    p.add_argument("--duration", type=_seconds, metavar="S", help="record unattended for S seconds (no keyboard)")
     p.add_argument("--format", choices=["raw", "mcap"], default="raw",
                    help="the raw layout (default), or straight into an MCAP episode (NAME/NAME.mcap, its whole "
                    "chunks fsynced every 0.25 s); convert reads both")

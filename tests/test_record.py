@@ -26,11 +26,23 @@ import tactile_data as td
 from recordtools import FakeDisplacement, FakeWitMotion, camera_video
 from tactile_data.cli import main
 from tactile_data.convert import convert
+from tactile_data.converters.witmotion import parse_imu_bin, read_times_csv
+from tactile_data.converters.witmotion_binary import cycle_starts
 from tactile_data.converters.witmotion_packets import encode_imu_bin
 from tactile_data.errors import EpisodeFileError
 from tactile_data.opencv import cv2
 from tactile_data.recorders import Port, TrialRecorder, TrialSetup, record_trial
-from tactile_data.recorders.serial_sources import DEFAULT_LINE, PacketCounter, configuration, parse_line
+from tactile_data.recorders.mcap_sink import McapSink
+from tactile_data.recorders.raw import RawImu
+from tactile_data.recorders.serial_sources import (
+    DEFAULT_LINE,
+    CycleCounter,
+    DisplacementSource,
+    configuration,
+    parse_line,
+)
+from tactile_data.recorders.source import HostClock
+from tactile_data.streams import IMU
 from tactile_data.validate import validate_mcap
 
 pytest.importorskip("av")
@@ -228,8 +240,9 @@ def test_a_vanishing_serial_port_is_reported_and_the_others_record_on(tmp_path, 
 
 
 def test_phase_marks_become_phases_json(tmp_path, devices, video):
-    _, displacement = devices
+    imu, displacement = devices
     recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", cameras=[str(video)],
+                                        imu=Port(imu.port, 115200), configure_imu=False,
                                         displacement=Port(displacement.port, 9600)))
     recorder.start()
     time.sleep(0.3)
@@ -243,7 +256,8 @@ def test_phase_marks_become_phases_json(tmp_path, devices, video):
     assert phases["approach"][0] == recorder.started_ns
     assert phases["approach"][1] == phases["grasp"][0] == recorder.marks["grasp"]
     assert phases["grasp"][1] == phases["lift"][0] == recorder.marks["lift"]
-    assert phases["lift"][1] == max(s.stats.last_ns for s in recorder.sources)
+    # the lift ends at the last frame or reading: an IMU read arrives after the sample it completes
+    assert phases["lift"][1] == max(s.stats.last_ns for s in recorder.sources if s.source != "imu")
     summary = convert(tmp_path / "session", tmp_path / "out")
     assert summary.failed == []
     episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
@@ -377,20 +391,85 @@ def test_displacement_garbage_is_no_reading(line):
     assert value is None or (math.isfinite(value) and float(line.decode().strip().removesuffix("mm")) == value)
 
 
-@settings(max_examples=50, deadline=None)
-@given(st.lists(st.integers(1, 40), min_size=1, max_size=60), st.integers(0, 15))
-def test_the_packet_counter_counts_cycles_however_the_bytes_are_cut(cuts, flipped):
-    samples = pd.DataFrame({"t_ns": np.arange(8) * 10_000_000, "linear_acceleration_z": 9.8,
-                            "linear_acceleration_x": 0.0, "linear_acceleration_y": 0.0, "temperature_c": 20.0})
-    data, _ = encode_imu_bin(samples)
-    corrupt = bytearray(data)
-    corrupt[flipped * 11 + 10] ^= 0xFF  # one packet's checksum
-    for stream, bad in ((data, 0), (bytes(corrupt), 1)):
-        counter, at = PacketCounter(), 0
-        for size in [*cuts, len(stream)]:
-            counter.feed(stream[at:at + size])
+def imu_bytes(cycles: int, *, accel: bool = True) -> bytes:
+    """WitMotion bytes of ``cycles`` update cycles (chip time, acceleration or not, angles)."""
+    columns = {"linear_acceleration_x": 0.1, "linear_acceleration_y": 0.2, "linear_acceleration_z": 9.8,
+               "temperature_c": 20.0} if accel else {}
+    samples = pd.DataFrame({"t_ns": 1_700_000_000_000_000_000 + np.arange(cycles) * 10_000_000, **columns,
+                            "angle_x_deg": np.linspace(0, 10, cycles), "angle_y_deg": 0.0, "angle_z_deg": 0.0})
+    return encode_imu_bin(samples)[0]
+
+
+def reads(data: bytes, cuts: list[int]) -> list[tuple[bytes, int]]:
+    """``data`` as serial reads of the sizes in ``cuts`` (then the rest), each stamped 1 ms later."""
+    out, at = [], 0
+    for k, size in enumerate([*cuts, len(data)]):
+        if at < len(data):
+            out.append((data[at:at + size], 1_700_000_000_000_000_000 + k * 1_000_000))
             at += size
-        assert (counter.cycles, counter.bad) == (8 - (bad and corrupt[flipped * 11 + 1] == 0x51), bad)
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(1, 40), min_size=1, max_size=60), st.integers(0, 23), st.booleans())
+def test_the_cycle_counter_counts_as_the_converter_cuts_however_the_bytes_come(cuts, flipped, accel):
+    data = imu_bytes(8, accel=accel)  # 3 packets a cycle (2 without acceleration)
+    corrupt = bytearray(data)
+    packet = flipped % (7 * (3 if accel else 2))  # in the first 7 cycles: the 8th is not whole yet
+    corrupt[packet * 11 + 10] ^= 0xFF  # one packet's checksum
+    for stream, bad in ((data, 0), (bytes(corrupt), 1)):
+        counter = CycleCounter()
+        for chunk, _ in reads(stream, cuts):
+            counter.feed(chunk)
+        whole = len(cycle_starts(stream)[0]) - 1  # the last cycle is whole only once the next one begins
+        assert (counter.cycles, counter.bad) == (whole, bad)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.integers(1, 90), min_size=1, max_size=40), st.integers(1, 6), st.booleans())
+def test_mcap_imu_samples_are_those_convert_makes_of_the_raw_bytes(tmp_path_factory, cuts, batch, accel):
+    """The same reads, written raw and made live into MCAP messages in batches, give one table."""
+    folder = tmp_path_factory.mktemp("raw")
+    data = imu_bytes(40, accel=accel)
+    raw, live, messages = RawImu(folder), McapSink(folder / "x.mcap", HostClock.start()).imu(), []
+    for k, (chunk, t_ns) in enumerate(reads(data, cuts)):
+        raw.add(chunk, t_ns)
+        live.add(chunk, t_ns)
+        if k % batch == 0:
+            messages += live.messages(final=False)
+    messages += live.messages(final=True)
+    raw.close()
+    times = folder / "imu.bin.times.csv"
+    expected, _ = parse_imu_bin((folder / "imu.bin").read_bytes(),
+                                offset_times=read_times_csv(times) if times.exists() else None,
+                                start_time_ns=1_700_000_000_000_000_000, rate_hz=100.0)
+    by_topic: dict[str, list] = {}
+    for message in messages:
+        by_topic.setdefault(message.topic, []).append(message.data)
+    made = IMU.from_messages("imu", by_topic, {})
+    assert len(made) == len(expected)
+    if times.exists():  # with two or more reads: timed by their arrival, exactly as convert times them
+        np.testing.assert_array_equal(made["t_ns"], expected["t_ns"])
+    for column in ("angle_x_deg", "linear_acceleration_z"):
+        np.testing.assert_allclose(made[column], expected[column], equal_nan=True)
+
+
+def test_a_silent_imu_leaves_no_file_and_one_on_another_baud_rate_is_set_aside(tmp_path, video):
+    silent, wrong = FakeWitMotion(100.0), FakeDisplacement(100.0)  # the second sends text lines, not packets
+    session = tmp_path / "session"
+    for trial, device in (("quiet", silent), ("garbled", wrong)):
+        if device is wrong:
+            device.start()
+        assert main(["record", str(session), "--trial", trial, "--camera", str(video), "--imu", device.port,
+                     "--no-imu-config", "--duration", "1"]) == (0 if device is silent else 1)
+    wrong.stop()
+    assert sorted(p.name for p in (session / "quiet").iterdir()) == ["tactip_0.frames.csv", "tactip_0.mkv",
+                                                                      "trial.json"]
+    assert {"imu.bin.unreadable", "imu.bin.times.csv.unreadable"} <= {p.name for p in (session / "garbled").iterdir()}
+    summary = convert(session, tmp_path / "out")
+    assert summary.failed == []  # the IMU is optional: both convert without one
+    for trial in ("quiet", "garbled"):
+        assert "imu" not in td.read_episode(tmp_path / "out" / "episodes" / f"{trial}.mcap").streams
 
 
 def test_a_displacement_line_format_of_ones_own():
@@ -398,3 +477,24 @@ def test_a_displacement_line_format_of_ones_own():
     assert parse_line(b"D=12.5 mm\r", pattern) == 12.5
     assert parse_line(b"D=12,5 mm", pattern) == 12.5  # a decimal comma
     assert parse_line(b"12.5", pattern) is None and parse_line(b"D=nan mm", pattern) is None
+    optional = re.compile(r"^(?:D=([0-9.]+)|ERR)")
+    assert parse_line(b"ERR", optional) is None and parse_line(b"D=3.5", optional) == 3.5  # its group left out
+
+
+def test_displacement_lines_may_end_in_cr_lf_or_crlf():
+    sink = RecordingSink()
+    source = DisplacementSource(sink, HostClock.start(), "unused")
+    for chunk in (b"1.5\r", b"\n2.5\r3", b".5\n4.5\r\n"):
+        source.received(chunk, 7)
+    assert sink.rows == [(7, 1.5), (7, 2.5), (7, 3.5), (7, 4.5)] and source.stats.dropped == 0
+
+
+class RecordingSink:
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, float]] = []
+
+    def add(self, t_ns: int, mm: float) -> None:
+        self.rows.append((t_ns, mm))
+
+    def close(self) -> None:
+        pass

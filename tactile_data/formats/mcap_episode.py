@@ -81,6 +81,8 @@ class McapEpisodeWriter:
             enable_data_crcs=True,
         )
         self._writer.start(profile="ros2", library=f"tactile-data {__version__}")
+        if live:
+            self._file.flush()  # a recording killed before its first chunk is still an MCAP file
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = defaultdict(int)
@@ -294,8 +296,10 @@ def salvage_messages(path: Path) -> tuple[dict[str, list[Any]], dict[str, list[i
                 elif isinstance(record, Footer):
                     return messages, sequences, True
         except MCAP_ERRORS as error:
-            if not channels and not messages:
-                raise EpisodeFileError(path, f"not an MCAP file ({error})") from None
+            if not channels:
+                problem = ("is empty (cut before anything was written)" if not os.fstat(f.fileno()).st_size
+                           else f"holds no whole chunk ({str(error) or type(error).__name__})")
+                raise EpisodeFileError(path, problem) from None
     return messages, sequences, False
 
 

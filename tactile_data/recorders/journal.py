@@ -60,9 +60,14 @@ class Journal:
         self.size += len(data)
         return start
 
+    @property
+    def due(self) -> bool:
+        """Whether the last fsync is :data:`SYNC_S` old."""
+        return time.monotonic() - self._synced_at >= SYNC_S
+
     def sync_if_due(self) -> None:
-        """fsyncs when the last fsync is :data:`SYNC_S` old."""
-        if time.monotonic() - self._synced_at >= SYNC_S:
+        """fsyncs when it is :attr:`due`."""
+        if self.due:
             self.sync()
 
     def sync(self) -> None:

@@ -21,10 +21,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tactile_data.converters.witmotion_binary import parse_imu_bin
-from tactile_data.converters.witmotion_packets import ACCEL, HEADER, PACKET_SIZE, checksum_ok
+from tactile_data.converters.witmotion_binary import cycle_starts, parse_imu_bin
+from tactile_data.converters.witmotion_samples import ImuError
 from tactile_data.episode import Episode
 from tactile_data.formats.mcap_episode import McapEpisodeWriter, rewrite_mcap_episode
+from tactile_data.frames import ensure_huffman_tables
 from tactile_data.recorders.source import HostClock
 from tactile_data.ros.messages import Message, frame_message
 from tactile_data.streams import DISPLACEMENT, IMU, camera_stream
@@ -65,7 +66,8 @@ class _Frames(_Stream):
         self._pending.append((index, t_ns, jpeg))
 
     def messages(self, final: bool) -> list[Message]:
-        return [frame_message(self.stream, t_ns, jpeg, index) for index, t_ns, jpeg in self._taken()]
+        return [frame_message(self.stream, t_ns, ensure_huffman_tables(jpeg), index)  # whole JPEG files
+                for index, t_ns, jpeg in self._taken()]
 
 
 class _Displacement(_Stream):
@@ -98,37 +100,32 @@ class _Imu(_Stream):
         for data, t_ns in self._taken():
             self.buffer += data
             self.rows.append((self.base + len(self.buffer) - 1, t_ns))
-        starts = self._cycle_starts()
-        end = len(self.buffer) if final else (starts[-1] if len(starts) > 1 else None)
-        if end is None or not starts or len(self.rows) < 2:
+        starts, _ = cycle_starts(bytes(self.buffer))  # as the converter cuts imu.bin
+        end = len(self.buffer) if final else (int(starts[-1]) if len(starts) > 1 else None)
+        if end is None or not len(starts) or len(self.rows) < 2:
             return []
         offsets, times = (np.array(column, np.int64) for column in zip(*self.rows))
-        samples, _ = parse_imu_bin(bytes(self.buffer[starts[0]:end]),
-                                   offset_times=(offsets - (self.base + starts[0]), times))
+        try:
+            samples, _ = parse_imu_bin(bytes(self.buffer[:end]), offset_times=(offsets - self.base, times))
+        except ImuError:  # whole cycles without a value packet: nothing to make of them
+            samples = pd.DataFrame()
         del self.buffer[:end]
         self.base += end
         before = [row for row in self.rows if row[0] < self.base]
         self.rows = before[-1:] + [row for row in self.rows if row[0] >= self.base]  # one row left of the rest
         return list(IMU.to_messages(IMU.name, samples, IMU.name)) if len(samples) else []
 
-    def _cycle_starts(self) -> list[int]:
-        """Where the buffer's cycles begin: its acceleration packets (as the converter counts cycles)."""
-        buffer, starts, at = bytes(self.buffer), [], 0
-        while (i := buffer.find(HEADER, at)) >= 0 and i + PACKET_SIZE <= len(buffer):
-            if checksum_ok(buffer, i):
-                if buffer[i + 1] == ACCEL:
-                    starts.append(i)
-                at = i + PACKET_SIZE
-            else:
-                at = i + 1
-        return starts
+    def set_aside(self) -> None:
+        """Nothing: bytes without a cycle make no message."""
 
 
 class McapSink:
     """One trial's MCAP episode, written live (see the module docstring)."""
 
-    def __init__(self, path: Path, clock: HostClock) -> None:
+    def __init__(self, path: Path, clock: HostClock, *, imu_rate_hz: float | None = None) -> None:
         self.path, self.clock = path, clock
+        # an IMU cycle is made once the next one begins: a slow IMU's are held longer
+        self.hold_ns = round(max(REORDER_S, 2 / imu_rate_hz + FLUSH_S if imu_rate_hz else 0.0) * 1e9)
         self._writer = McapEpisodeWriter(path, live=True)
         self._streams: list[_Stream] = []
         self._held: list[tuple[int, int, Message]] = []  # (time, arrival, message): a heap
@@ -157,7 +154,7 @@ class McapSink:
     def _run(self) -> None:
         try:
             while not self._done.wait(FLUSH_S):
-                self._write(self.clock.now() - round(REORDER_S * 1e9))
+                self._write(self.clock.now() - self.hold_ns)
         except Exception as error:  # noqa: BLE001 - every source's data goes here: reported at the stop
             self.failure = f"{self.path}: {str(error).strip().splitlines()[0] if str(error).strip() else error!r}"
             while not self._done.wait(FLUSH_S):  # nothing more can be written: samples are not held
@@ -187,7 +184,8 @@ class McapSink:
         self._done.set()
         self._thread.join()
         if self.failure:
-            raise OSError(self.failure)
+            lost = sum(stream.lost for stream in self._streams)
+            raise OSError(f"{self.failure}; {lost} samples that came later were not kept" if lost else self.failure)
         try:
             self._write(None, final=True)
             self._writer.finish(episode)

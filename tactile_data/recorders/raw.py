@@ -104,7 +104,8 @@ class RawFrames:
             self._video = MatroskaMjpeg(self.video_path, *_size(jpeg), fps)
         self._pending.append(f"{index},{t_ns}\n".encode())
         if self._video.write(jpeg, t_ns):  # a cluster went to the file: the frames before this one
-            self._video.journal.sync_if_due()  # the video before its log: the log never runs ahead on disk
+            if self.log.due:  # the video on disk before its log: the log never runs ahead of it
+                self._video.journal.sync()
             self.log.append(b"".join(self._pending[:-1]))
             self.log.sync_if_due()
             self._pending = self._pending[-1:]
@@ -119,34 +120,66 @@ class RawFrames:
 
 
 class RawImu:
-    """The IMU's bytes (``imu.bin``) and their arrival log (``imu.bin.times.csv``)."""
+    """The IMU's bytes (``imu.bin``) and their arrival log (``imu.bin.times.csv``). Each file
+    appears with its first data, the log with its first two rows (fewer cannot time anything):
+    a recording killed before then leaves no file that ``convert`` would refuse."""
+
+    TIMES_HEADER = b"offset,t_ns\n"
 
     def __init__(self, folder: Path) -> None:
-        self.data = Journal(folder / "imu.bin")
-        self.times = Journal(folder / "imu.bin.times.csv", b"offset,t_ns\n")
+        self.folder = folder
+        self.data: Journal | None = None
+        self.times: Journal | None = None
+        self._first_row = b""
 
     def add(self, data: bytes, t_ns: int) -> None:
+        if self.data is None:
+            self.data = Journal(self.folder / "imu.bin")
         offset = self.data.append(data)
-        self.times.append(f"{offset + len(data) - 1},{t_ns}\n".encode())  # the last byte read arrived now
-        self.data.sync_if_due()  # the data first: the arrival log never runs ahead of it on disk
+        row = f"{offset + len(data) - 1},{t_ns}\n".encode()  # the last byte read arrived now
+        if self.times is None and not self._first_row:
+            self._first_row = row
+            return
+        if self.times is None:
+            self.times = Journal(self.folder / "imu.bin.times.csv")
+            row, self._first_row = self.TIMES_HEADER + self._first_row + row, b""
+        if self.times.due:  # the data on disk first: the arrival log never runs ahead of it
+            self.data.sync()
+        self.times.append(row)
         self.times.sync_if_due()
+
+    def set_aside(self, suffix: str = ".unreadable") -> None:
+        """Renames the files (bytes that hold no WitMotion cycle), so that ``convert`` does not
+        read them as the IMU."""
+        for journal in (self.data, self.times):
+            if journal is not None:
+                journal.path.rename(journal.path.with_name(journal.path.name + suffix))
 
     def close(self) -> None:
         try:
-            self.data.close()
+            if self.data is not None:
+                self.data.close()
         finally:
-            self.times.close()
+            if self.times is not None:
+                self.times.close()
 
 
 class RawDisplacement:
-    """The displacement readings: ``displacement.csv`` (``t_ns,mm``)."""
+    """The displacement readings: ``displacement.csv`` (``t_ns,mm``), which appears with its first
+    reading."""
 
     def __init__(self, folder: Path) -> None:
-        self.csv = Journal(folder / "displacement.csv", b"t_ns,mm\n")
+        self.path = folder / "displacement.csv"
+        self.csv: Journal | None = None
 
     def add(self, t_ns: int, mm: float) -> None:
-        self.csv.append(f"{t_ns},{mm!r}\n".encode())
+        row = f"{t_ns},{mm!r}\n".encode()
+        if self.csv is None:
+            self.csv = Journal(self.path)
+            row = b"t_ns,mm\n" + row
+        self.csv.append(row)
         self.csv.sync_if_due()
 
     def close(self) -> None:
-        self.csv.close()
+        if self.csv is not None:
+            self.csv.close()

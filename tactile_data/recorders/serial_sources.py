@@ -12,22 +12,12 @@ import re
 import time
 from typing import Any, Protocol
 
-from tactile_data.converters.witmotion_packets import (
-    ACCEL,
-    ANGLE,
-    GYRO,
-    HEADER,
-    KNOWN_TYPES,
-    MAG,
-    PACKET_SIZE,
-    QUAT,
-    TIME,
-    checksum_ok,
-)
+from tactile_data.converters.witmotion_binary import cycle_starts
+from tactile_data.converters.witmotion_packets import ACCEL, ANGLE, GYRO, MAG, QUAT, TIME
 from tactile_data.recorders.source import HostClock, Source
 
 __all__ = [
-    "DEFAULT_LINE", "DisplacementSink", "DisplacementSource", "ImuSink", "PacketCounter", "WitMotionSource",
+    "CycleCounter", "DEFAULT_LINE", "DisplacementSink", "DisplacementSource", "ImuSink", "WitMotionSource",
     "configuration", "open_port", "parse_line",
 ]
 
@@ -45,6 +35,9 @@ class ImuSink(Protocol):
     """Where the IMU's bytes go, with the time the last of them arrived."""
 
     def add(self, data: bytes, t_ns: int) -> None: ...
+
+    def set_aside(self) -> None:
+        """Keeps bytes that hold no WitMotion cycle away from what ``convert`` reads as the IMU."""
 
     def close(self) -> None: ...
 
@@ -123,40 +116,43 @@ class _SerialSource(Source):
             self._serial.close()
 
 
-class PacketCounter:
-    """Counts WitMotion packets as bytes arrive, for the status line: update cycles (an
-    acceleration packet each) and packets of a known type whose checksum fails."""
+class CycleCounter:
+    """Counts WitMotion update cycles as bytes arrive, cut as the converter cuts them, and the
+    packets of a known type whose checksum fails, for the status line. The bytes from the last
+    cycle's start are kept (that cycle may not be whole yet)."""
+
+    MAX_TAIL = 4096  # bytes kept while no cycle starts: garbage is not held without end
 
     def __init__(self) -> None:
-        self._carry = b""
+        self._tail = b""
         self.cycles = 0
         self.bad = 0
 
     def feed(self, data: bytes) -> None:
-        buffer, at = self._carry + data, 0
-        while True:
-            start = buffer.find(HEADER, at)
-            if start < 0 or start + PACKET_SIZE > len(buffer):  # keep a packet cut short for the next read
-                self._carry = buffer[start:] if start >= 0 else b""
-                return
-            if checksum_ok(buffer, start):
-                self.cycles += buffer[start + 1] == ACCEL
-                at = start + PACKET_SIZE
-            else:
-                self.bad += buffer[start + 1] in KNOWN_TYPES
-                at = start + 1
+        buffer = self._tail + data
+        starts, _ = cycle_starts(buffer)
+        if len(starts) < 2:
+            self._tail = buffer[-self.MAX_TAIL:]
+            return
+        whole = int(starts[-1])
+        self.cycles += len(starts) - 1
+        self.bad += cycle_starts(buffer[:whole])[1]
+        self._tail = buffer[whole:]
 
 
 class WitMotionSource(_SerialSource):
     """The IMU: configured with the vendor commands (unless ``configure`` is false), its bytes
     handed to ``sink`` as they come."""
 
+    stamps_are_sample_times = False
+
     def __init__(self, sink: ImuSink, clock: HostClock, port: str, baud: int = 115200, *, rate_hz: float = 100.0,
                  configure: bool = True) -> None:
         super().__init__("imu", clock, port, baud)
         self.sink, self.rate_hz, self.configure = sink, rate_hz, configure
         self.commands = configuration(rate_hz) if configure else []
-        self.counter = PacketCounter()
+        self.counter = CycleCounter()
+        self.bytes = 0
 
     def prepare(self, port: Any) -> None:
         for command in self.commands:
@@ -167,6 +163,7 @@ class WitMotionSource(_SerialSource):
 
     def received(self, data: bytes, t_ns: int) -> None:
         self.sink.add(data, t_ns)
+        self.bytes += len(data)
         before = self.counter.cycles
         self.counter.feed(data)
         self.stats.stored(t_ns, self.counter.cycles - before)
@@ -177,6 +174,10 @@ class WitMotionSource(_SerialSource):
             super().close()
         finally:
             self.sink.close()
+            if self.bytes and not self.counter.cycles:  # not a WitMotion stream at this baud rate
+                self.failure = self.failure or (f"{self.port}: no WitMotion update cycle in {self.bytes} bytes "
+                                                "(another baud rate or device?); they are set aside")
+                self.sink.set_aside()
 
 
 def parse_line(line: bytes, pattern: re.Pattern[str]) -> float | None:
@@ -184,7 +185,8 @@ def parse_line(line: bytes, pattern: re.Pattern[str]) -> float | None:
     is not one (not text, no match, not a finite number)."""
     try:
         match = pattern.search(line.decode("ascii").strip("\r"))
-        value = float(match.group(1).replace(",", ".")) if match else math.nan
+        number = match.group(1) if match else None
+        value = float(number.replace(",", ".")) if number is not None else math.nan
     except (UnicodeDecodeError, ValueError, IndexError):
         return None
     return value if math.isfinite(value) else None
@@ -206,7 +208,7 @@ class DisplacementSource(_SerialSource):
         self._partial = b""
 
     def received(self, data: bytes, t_ns: int) -> None:
-        *lines, self._partial = (self._partial + data).split(b"\n")
+        *lines, self._partial = (self._partial + data).replace(b"\r", b"\n").split(b"\n")  # CR, LF or CRLF
         if len(self._partial) > self.MAX_LINE:
             self._partial = b""
             self.stats.dropped += 1

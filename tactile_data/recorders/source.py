@@ -62,6 +62,9 @@ class Source(threading.Thread):
     """
 
     unit = "samples"  # what the status line counts
+    # Whether a stored sample's time is the stamp this source took (frames, readings); the IMU's
+    # reads are stamped on arrival, its samples timed later from them, a little earlier.
+    stamps_are_sample_times = True
 
     def __init__(self, name: str, clock: HostClock) -> None:
         super().__init__(name=f"record {name}", daemon=True)
@@ -71,6 +74,7 @@ class Source(threading.Thread):
         self.failure: str | None = None
         self.finished = False  # ended by itself (a replayed video's end), not stopped
         self._halt = threading.Event()
+        self._last_status = (0.0, 0)  # (elapsed s, samples) at the previous status line
 
     def stop(self) -> None:
         self._halt.set()
@@ -95,9 +99,13 @@ class Source(threading.Thread):
     def close(self) -> None:
         """Closes the source's files and device (called once the loop has ended)."""
 
-    def status(self, elapsed_s: float) -> str:
-        """``imu 100.0/s, 2 dropped`` (and ``FAILED: ...`` once it failed)."""
-        rate = self.stats.samples / elapsed_s if elapsed_s > 0 else 0.0
+    def status(self, elapsed_s: float, *, average: bool = False) -> str:
+        """``imu 100.0/s, 2 dropped`` (and ``FAILED: ...`` once it failed): the rate since the
+        previous status, so that a source that stalls shows 0 at once (``average``: since the start)."""
+        then_s, then_samples = (0.0, 0) if average else self._last_status
+        samples = self.stats.samples
+        rate = (samples - then_samples) / (elapsed_s - then_s) if elapsed_s > then_s else 0.0
+        self._last_status = (elapsed_s, samples)
         text = f"{self.source} {rate:.1f}/s"
         if self.stats.dropped:
             text += f", {self.stats.dropped} dropped"

@@ -175,7 +175,8 @@ class TrialRecorder:
         imu: Callable[[], ImuSink]
         displacement: Callable[[], DisplacementSink]
         if setup.format == "mcap":
-            self.sink = sink = McapSink(folder / recorded_name(folder), clock)
+            self.sink = sink = McapSink(folder / recorded_name(folder), clock,
+                                        imu_rate_hz=setup.imu_rate_hz if setup.imu else None)
             frames, imu, displacement = sink.frames, sink.imu, sink.displacement
         else:
             frames, imu, displacement = (partial(RawFrames, folder), partial(RawImu, folder),
@@ -216,12 +217,14 @@ class TrialRecorder:
         """Marks the start of a phase now (a key press)."""
         self.marks[phase] = self.clock.now()
 
-    def status(self) -> str:
-        """``3.2 s | tactip_0 30.0/s | imu 100.0/s, 1 dropped | ...``"""
+    def status(self, *, average: bool = False) -> str:
+        """``3.2 s | tactip_0 30.0/s | imu 100.0/s, 1 dropped | ...``: rates since the previous
+        status line (``average``: since the start)."""
         elapsed = max(self.elapsed_s, 1e-9)
         marks = "".join(f" | {phase} at {(t - self.started_ns) / 1e9:.1f} s" for phase, t in self.marks.items())
         failed = f" | FAILED: {self.sink.failure}" if self.sink is not None and self.sink.failure else ""
-        return f"{elapsed:.1f} s | " + " | ".join(source.status(elapsed) for source in self.sources) + marks + failed
+        sources = " | ".join(source.status(elapsed, average=average) for source in self.sources)
+        return f"{elapsed:.1f} s | {sources}{marks}{failed}"
 
     def stop(self, *, clean: bool = True) -> dict[str, str]:
         """Stops every source and waits for it to close its files; writes ``phases.json`` from
@@ -265,9 +268,11 @@ class TrialRecorder:
 
     def _phases(self) -> dict[str, list[int]]:
         """The marked phases: approach from its mark (else the start) to the grasp mark, grasp
-        from its mark to the lift mark, lift from its mark to the last sample. A phase whose end
-        is not marked, or a mark out of order, is left to the automatic segmentation."""
-        lasts = [s.stats.last_ns for s in self.sources if s.stats.last_ns is not None]
+        from its mark to the lift mark, lift from its mark to the last sample (of the sources
+        whose samples keep their stamps: an IMU sample is timed before its read's arrival, and
+        a lift past the recording's end would fail the trial). A phase whose end is not marked,
+        or a mark out of order, is left to the automatic segmentation."""
+        lasts = [s.stats.last_ns for s in self.sources if s.stats.last_ns is not None and s.stamps_are_sample_times]
         onsets: dict[str, int] = {}
         for phase in PHASES:  # in order: a mark not after the previous one is dropped
             t = self.marks.get(phase, self.started_ns if phase == "approach" else None)
