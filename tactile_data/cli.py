@@ -457,9 +457,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("record", cmd_record, "record a trial live from cameras and serial sensors",
                 "Record one exoskeleton trial into SESSION/NAME in the raw layout that convert reads: each "
                 "camera as Motion JPEG in Matroska with its frame log, the WitMotion IMU's raw bytes with their "
-                "arrival log, the displacement sensor's readings; every source in its own thread on one host "
-                "clock. trial.json says interrupted until a clean stop; files are fsynced every 0.5 s, so a "
-                "kill, a pulled cable or a full disk loses at most the last second. Without --duration, keys "
+                "arrival log, the displacement sensor's readings (or, with --format mcap, straight into an MCAP "
+                "episode); every source in its own thread on one host clock. trial.json says interrupted until "
+                "a clean stop; files are fsynced every 0.5 s, so a kill, a pulled cable or a full disk loses at "
+                "most the last second. Without --duration, keys "
                 "start (Enter), mark phases (a, g, l) and stop (Enter); the label is asked at the end.")
     p.add_argument("session", type=Path, metavar="SESSION")
     p.add_argument("--trial", required=True, metavar="NAME", help="the trial folder to create in SESSION")
