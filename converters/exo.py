@@ -375,8 +375,9 @@ def convert_trial(trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SI
     if recorded is not None:
         imu, displacement, report = recorded.imu, recorded.displacement, recorded.notes
         frames: Iterator[FrameRecord] = recorded.frame_records(size)
-        if "tactip_1" not in recorded.frames:
-            report.append(Note("tactip_1: absent"))
+        report += [Note(f"{stream}: absent") for stream, df in (("imu", imu), ("displacement", displacement),
+                                                                ("tactip_1", recorded.frames.get("tactip_1")))
+                   if df is None]
     else:
         logged = [c.first_ns for c in cameras if c.first_ns is not None]
         start_ns = trial.start_time_ns if trial.start_time_ns is not None else min(logged, default=None)

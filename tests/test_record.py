@@ -32,6 +32,7 @@ from tactile_data.converters.witmotion_packets import encode_imu_bin
 from tactile_data.errors import EpisodeFileError
 from tactile_data.opencv import cv2
 from tactile_data.recorders import Port, TrialRecorder, TrialSetup, record_trial
+from tactile_data.recorders.journal import SYNC_S, Journal
 from tactile_data.recorders.mcap_sink import McapSink
 from tactile_data.recorders.raw import RawImu
 from tactile_data.recorders.serial_sources import (
@@ -295,6 +296,9 @@ def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devic
         assert recorded.label == "unstable" and recorded.phases_method == "manual"
         assert recorded.phases == {phase: tuple(bounds) for phase, bounds in phases.items()}
         assert validate_mcap(trial / "t1.mcap") == []
+    assert convert(tmp_path / "session", tmp_path / "out").failed == []
+    report = [note.text for note in td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap").report]
+    assert "imu: absent" in report and "tactip_1: absent" in report  # as for any trial without them
 
 
 def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, devices):
@@ -498,3 +502,19 @@ class RecordingSink:
 
     def close(self) -> None:
         pass
+
+
+def test_a_journal_is_due_for_fsync_only_with_something_new_half_a_second_on(tmp_path, monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr("tactile_data.recorders.journal.time.monotonic", lambda: now[0])
+    journal = Journal(tmp_path / "log.csv", b"t_ns\n")
+    assert not journal.due  # just made
+    now[0] += SYNC_S
+    assert journal.due  # its header, half a second later
+    journal.sync()
+    now[0] += 10 * SYNC_S
+    assert not journal.due  # nothing new: a quiet source is not fsynced again and again
+    journal.append(b"1\n")
+    assert journal.due
+    journal.close()
+    assert (tmp_path / "log.csv").read_bytes() == b"t_ns\n1\n"

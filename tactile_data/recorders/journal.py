@@ -39,6 +39,7 @@ class Journal:
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o644)
         self.size = 0
         self._synced_at = time.monotonic()
+        self._unsynced = False  # appended since the last fsync
         if header:
             self.append(header)
 
@@ -58,12 +59,13 @@ class Journal:
                 error.strerror or str(error))
             raise JournalError(error.errno, f"{self.path}: {reason} (the file keeps its first {start} bytes)") from None
         self.size += len(data)
+        self._unsynced = True
         return start
 
     @property
     def due(self) -> bool:
-        """Whether the last fsync is :data:`SYNC_S` old."""
-        return time.monotonic() - self._synced_at >= SYNC_S
+        """Whether something was appended since the last fsync, which is :data:`SYNC_S` old."""
+        return self._unsynced and time.monotonic() - self._synced_at >= SYNC_S
 
     def sync_if_due(self) -> None:
         """fsyncs when it is :attr:`due`."""
@@ -72,7 +74,7 @@ class Journal:
 
     def sync(self) -> None:
         os.fsync(self._fd)
-        self._synced_at = time.monotonic()
+        self._synced_at, self._unsynced = time.monotonic(), False
 
     def close(self) -> None:
         """fsyncs and closes (again: nothing)."""

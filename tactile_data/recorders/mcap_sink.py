@@ -53,6 +53,9 @@ class _Stream:
     def messages(self, final: bool) -> list[Message]:
         raise NotImplementedError
 
+    def idle(self) -> None:
+        """Nothing: the writer thread fsyncs on its own time."""
+
     def close(self) -> None:
         """Nothing: the sink writes what is pending when it finishes."""
 

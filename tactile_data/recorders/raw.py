@@ -148,6 +148,14 @@ class RawImu:
         self.times.append(row)
         self.times.sync_if_due()
 
+    def idle(self) -> None:
+        if self.times is not None and self.times.due:
+            assert self.data is not None
+            self.data.sync()
+            self.times.sync()
+        elif self.data is not None:
+            self.data.sync_if_due()
+
     def set_aside(self, suffix: str = ".unreadable") -> None:
         """Renames the files (bytes that hold no WitMotion cycle), so that ``convert`` does not
         read them as the IMU."""
@@ -179,6 +187,10 @@ class RawDisplacement:
             row = b"t_ns,mm\n" + row
         self.csv.append(row)
         self.csv.sync_if_due()
+
+    def idle(self) -> None:
+        if self.csv is not None:
+            self.csv.sync_if_due()
 
     def close(self) -> None:
         if self.csv is not None:

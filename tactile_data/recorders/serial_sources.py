@@ -36,6 +36,9 @@ class ImuSink(Protocol):
 
     def add(self, data: bytes, t_ns: int) -> None: ...
 
+    def idle(self) -> None:
+        """Called when the port is quiet (fsyncs what is due)."""
+
     def set_aside(self) -> None:
         """Keeps bytes that hold no WitMotion cycle away from what ``convert`` reads as the IMU."""
 
@@ -46,6 +49,9 @@ class DisplacementSink(Protocol):
     """Where the displacement readings go."""
 
     def add(self, t_ns: int, mm: float) -> None: ...
+
+    def idle(self) -> None:
+        """Called when the port is quiet (fsyncs what is due)."""
 
     def close(self) -> None: ...
 
@@ -103,6 +109,8 @@ class _SerialSource(Source):
                 raise OSError(f"{self.port}: the serial port vanished ({error})") from None
             if data:
                 self.received(data, self.clock.now())
+            else:  # a quiet port: what came before it still reaches the disk within the second
+                self.idle()
 
     def prepare(self, port: Any) -> None:
         """Called once the port is open, before reading; drops what waited for the port to open."""
@@ -110,6 +118,9 @@ class _SerialSource(Source):
 
     def received(self, data: bytes, t_ns: int) -> None:
         raise NotImplementedError
+
+    def idle(self) -> None:
+        """Called when a read found nothing."""
 
     def close(self) -> None:
         if self._serial is not None:
@@ -169,6 +180,9 @@ class WitMotionSource(_SerialSource):
         self.stats.stored(t_ns, self.counter.cycles - before)
         self.stats.dropped = self.counter.bad
 
+    def idle(self) -> None:
+        self.sink.idle()
+
     def close(self) -> None:
         try:
             super().close()
@@ -219,6 +233,9 @@ class DisplacementSource(_SerialSource):
                 continue
             self.sink.add(t_ns, value)
             self.stats.stored(t_ns)
+
+    def idle(self) -> None:
+        self.sink.idle()
 
     def close(self) -> None:
         try:
