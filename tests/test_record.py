@@ -23,6 +23,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tactile_data as td
+from conftest import real_folder
 from recordtools import FakeDisplacement, FakeWitMotion, camera_video
 from tactile_data.cli import main
 from tactile_data.convert import convert
@@ -518,3 +519,26 @@ def test_a_journal_is_due_for_fsync_only_with_something_new_half_a_second_on(tmp
     assert journal.due
     journal.close()
     assert (tmp_path / "log.csv").read_bytes() == b"t_ns\n1\n"
+
+
+def test_a_real_gelsight_video_replayed_as_camera_keeps_every_frame(tmp_path):
+    """The GelSight Mini's own marker video (MPEG-4, 25 fps): re-encoded frame by frame, in real time,
+    to its end; what convert makes of it looks like the original."""
+    video = real_folder("gelsight") / "video_0.avi"
+    session = tmp_path / "session"
+    started = time.monotonic()
+    assert main(["record", str(session), "--trial", "t1", "--camera", str(video), "--duration", "5"]) == 0
+    assert time.monotonic() - started < 4.5  # it stopped at the video's end (38 frames, 1.5 s), not at 5 s
+    ended = json.loads((session / "t1" / "trial.json").read_text())["recorder"]["ended"]
+    assert ended == {"tactip_0": "ended"}
+    assert convert(session, tmp_path / "out").failed == []
+    frames = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap").stream("tactip_0")
+    assert len(frames) == 38
+    assert 38 / 25 * 0.9e9 < frames["t_ns"].iloc[-1] - frames["t_ns"].iloc[0] + 1e9 / 25 < 38 / 25 * 1.1e9
+    capture = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG)
+    for image in frames["image"]:
+        ok, original = capture.read()
+        stored = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_COLOR)
+        assert ok and stored.shape == original.shape == (240, 320, 3)
+        assert cv2.PSNR(original, stored) > 30  # JPEG at quality 90
+    capture.release()
