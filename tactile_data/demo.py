@@ -55,7 +55,9 @@ def _train_and_report(source: str, converted: Path, out: Path, quiet: bool) -> N
     metrics = json.loads((report / "metrics.json").read_text())
     clean = (metrics["overall"]["per-prototype"] if kind == "klr"
              else next(iter(metrics["models"].values()))["conditions"]["clean"])
-    print(f"{kind}: test accuracy {clean['accuracy']:.1%} on {clean['n']} grasps; report {report / 'report.md'}")
+    few = " (too few for a score: the demo shows the pipeline; README's Model evaluations has real runs)" if clean[
+        "n"] < 20 else ""
+    print(f"{kind}: test accuracy {clean['accuracy']:.1%} on {clean['n']} grasps{few}; report {report / 'report.md'}")
 
 
 def _save_recording(source: str, converted: Path, out: Path) -> None:

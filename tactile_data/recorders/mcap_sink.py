@@ -1,7 +1,7 @@
 """A trial recorded straight into an MCAP episode (``record --format mcap``): ``<trial>.mcap`` in
 the trial folder, in the episode format of CONTRACT §4.
 
-The sources only hand their samples over (a list append: they never wait on the file). A writer
+The sources only hand their samples over (a deque append: they never wait on the file). A writer
 thread of its own turns them into messages every :data:`FLUSH_S` (the IMU's bytes into
 ``sensor_msgs/Imu`` cycles, timed as ``convert`` times ``imu.bin`` through its arrival log),
 holds them :data:`REORDER_S` so that they go out in time order, and writes them as whole chunks,
