@@ -318,6 +318,8 @@ def test_setup_errors_are_one_line_and_create_nothing(tmp_path, devices, video, 
     imu, _ = devices
     session = tmp_path / "session"
     (session / "taken").mkdir(parents=True)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
     cases = [
         (["--trial", "taken", "--imu", imu.port, "--duration", "1"], "exists"),
         (["--trial", "t", "--duration", "1"], "nothing to record"),
@@ -327,11 +329,18 @@ def test_setup_errors_are_one_line_and_create_nothing(tmp_path, devices, video, 
         (["--trial", "t", "--camera", str(tmp_path / "none.avi"), "--duration", "1"], "no such camera"),
         (["--trial", "../up", "--imu", imu.port, "--duration", "1"], "a trial name is"),
         (["--trial", "t", "--imu", imu.port], "no keyboard"),  # pytest's stdin is no terminal
+        (["--trial", "t", "--imu", str(fifo), "--duration", "1"], "not a serial device"),
+        (["--trial", "t", "--camera", str(fifo), "--duration", "1"], "not a camera device or a video file"),
+        (["--trial", "t", "--camera", str(tmp_path), "--duration", "1"], "not a camera device or a video file"),
     ]
     for args, message in cases:
         assert main(["record", str(session), *args]) == 2, args
         (line,) = capsys.readouterr().err.splitlines()
         assert line.startswith("error: ") and message in line, line
+    for duration in ("nan", "0", "-1"):  # a usage error, as argparse gives them
+        with pytest.raises(SystemExit) as exit_:
+            main(["record", str(session), "--trial", "t", "--imu", imu.port, "--duration", duration])
+        assert exit_.value.code == 2 and "must be a positive number of seconds" in capsys.readouterr().err
     assert sorted(p.name for p in session.iterdir()) == ["taken"]
 
 

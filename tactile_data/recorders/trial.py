@@ -108,11 +108,18 @@ class TrialSetup:
         except re.error as error:
             raise RecordError(f"--displacement-format: not a regular expression ({error})") from None
         for option, port in (("--imu", self.imu), ("--displacement", self.displacement)):
-            if port is not None and "://" not in port.path and not Path(port.path).exists():
-                raise RecordError(f"{option} {port.path}: no such serial port")
+            if port is not None and "://" not in port.path:  # a device path, not a pyserial URL
+                if not Path(port.path).exists():
+                    raise RecordError(f"{option} {port.path}: no such serial port")
+                if not Path(port.path).is_char_device():  # opening a FIFO would wait for a writer forever
+                    raise RecordError(f"{option} {port.path}: not a serial device")
         for camera in self.cameras:
-            if not camera.isdigit() and not Path(camera).exists():
+            path = Path(camera)
+            if not camera.isdigit() and not path.exists():
                 raise RecordError(f"--camera {camera}: no such camera device or video file")
+            if not camera.isdigit() and not (path.is_file() or path.is_char_device()):
+                raise RecordError(f"--camera {camera}: not a camera device or a video file (a FIFO or folder "
+                                  "is never read)")
         if (self.session / self.trial).exists():
             raise RecordError(f"{self.session / self.trial}: exists (a recorded trial is never replaced: "
                               "choose another --trial)")
