@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +32,14 @@ def recorded_name(trial_dir: Path) -> str:
     return f"{trial_dir.name}.mcap"
 
 
+@dataclass
 class Recorded:
     """A recorded trial's streams: IMU and displacement tables, frames per camera, report lines."""
 
-    def __init__(self, imu: pd.DataFrame | None, displacement: pd.DataFrame | None,
-                 frames: dict[str, pd.DataFrame], notes: list[Note]) -> None:
-        self.imu, self.displacement, self.frames, self.notes = imu, displacement, frames, notes
+    imu: pd.DataFrame | None
+    displacement: pd.DataFrame | None
+    frames: dict[str, pd.DataFrame]
+    notes: list[Note]
 
     def frame_records(self, size: int) -> Iterator[FrameRecord]:
         """Every camera's frames in time order, with their ML-ready pixels (a frame that does not

@@ -122,27 +122,32 @@ def test_a_trial_recorded_straight_into_mcap_is_an_episode_and_converts(tmp_path
     assert episode.label == "unstable" and set(episode.phases) == {"approach", "grasp", "lift"}
 
 
-def test_a_killed_mcap_recording_keeps_its_whole_chunks_and_converts(tmp_path, devices, video):
-    imu, displacement = devices
-    session = tmp_path / "session"
+def record_and_kill(session: Path, video: Path, imu: FakeWitMotion, displacement: FakeDisplacement, appears: str,
+                    after_s: float, *options: str) -> tuple[dict, int]:
+    """Records trial ``t1`` in a process of its own and SIGKILLs it ``after_s`` after the trial's
+    file ``appears``; returns its trial.json and the time of the kill on the recording's clock."""
     process = subprocess.Popen([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
                                 "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
-                                "--duration", "30", "--format", "mcap"], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE)
+                                "--duration", "30", *options], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     trial = session / "t1"
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not (trial / "trial.json").exists():
+    while time.monotonic() < deadline and not (trial / appears).exists():
         time.sleep(0.05)
-    time.sleep(2.5)
+    time.sleep(after_s)
     process.send_signal(signal.SIGKILL)
     killed = time.monotonic_ns()
     process.wait()
     meta = json.loads((trial / "trial.json").read_text())
+    clock = meta["recorder"]["clock"]
+    return meta, clock["epoch_ns"] + killed - clock["monotonic_ns"]
+
+
+def test_a_killed_mcap_recording_keeps_its_whole_chunks_and_converts(tmp_path, devices, video):
+    session, trial = tmp_path / "session", tmp_path / "session" / "t1"
+    meta, killed_ns = record_and_kill(session, video, *devices, "trial.json", 2.5, "--format", "mcap")
     assert meta["interrupted"] is True
     with pytest.raises(EpisodeFileError):  # no summary, no metadata: not a finished episode
         td.read_episode(trial / "t1.mcap")
-    clock = meta["recorder"]["clock"]
-    killed_ns = clock["epoch_ns"] + killed - clock["monotonic_ns"]
     summary = convert(session, tmp_path / "out")
     assert summary.failed == []
     episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
@@ -152,18 +157,26 @@ def test_a_killed_mcap_recording_keeps_its_whole_chunks_and_converts(tmp_path, d
         assert killed_ns - last < 1e9, f"{stream} lost {(killed_ns - last) / 1e9:.2f} s"
 
 
+def record_with_file_limit(session: Path, video: Path, imu: FakeWitMotion, displacement: FakeDisplacement,
+                           limit: int, *options: str) -> subprocess.CompletedProcess[str]:
+    """Records trial ``t1`` for 2.5 s in a process whose files may grow to ``limit`` bytes each (a
+    full disk, as the recorder meets it: writes past it fail)."""
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return subprocess.run([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
+                           "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
+                           "--duration", "2.5", *options], preexec_fn=limited, capture_output=True, text=True)
+
+
 def test_a_full_disk_under_an_mcap_recording_is_reported_and_its_whole_chunks_convert(tmp_path, devices):
     imu, displacement = devices
     video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
     session = tmp_path / "session"
 
-    def limited() -> None:
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
-
-    done = subprocess.run([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
-                           "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
-                           "--duration", "2.5", "--format", "mcap"], preexec_fn=limited, capture_output=True, text=True)
+    done = record_with_file_limit(session, video, imu, displacement, 40_000, "--format", "mcap")
     assert done.returncode == 1
     (warning,) = done.stderr.splitlines()
     assert warning.startswith("warning: mcap: ") and "t1.mcap" in warning
@@ -192,23 +205,9 @@ def test_a_camera_that_gives_decoded_frames_is_stored_as_jpeg(tmp_path):
 
 
 def test_a_killed_recorder_loses_at_most_a_second_and_what_it_left_converts(tmp_path, devices, video):
-    imu, displacement = devices
-    session = tmp_path / "session"
-    process = subprocess.Popen([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
-                                "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
-                                "--duration", "30"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    trial = session / "t1"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not (trial / "displacement.csv").exists():
-        time.sleep(0.05)
-    time.sleep(2.0)
-    process.send_signal(signal.SIGKILL)
-    killed = time.monotonic_ns()
-    process.wait()
-    meta = json.loads((trial / "trial.json").read_text())
+    session, trial = tmp_path / "session", tmp_path / "session" / "t1"
+    meta, killed_ns = record_and_kill(session, video, *devices, "displacement.csv", 2.0)
     assert meta["interrupted"] is True  # never cleared: the stop did not happen
-    clock = meta["recorder"]["clock"]
-    killed_ns = clock["epoch_ns"] + killed - clock["monotonic_ns"]
     summary = convert(session, tmp_path / "out")
     assert summary.failed == []
     episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
@@ -372,13 +371,7 @@ def test_a_source_that_fills_its_disk_fails_alone_and_what_it_wrote_converts(tmp
     video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
     session = tmp_path / "session"
 
-    def limited() -> None:  # every file may grow to 60 kB: the video reaches it first
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
-
-    done = subprocess.run([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
-                           "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
-                           "--duration", "2.5"], preexec_fn=limited, capture_output=True, text=True)
+    done = record_with_file_limit(session, video, imu, displacement, 60_000)  # the video reaches it first
     assert done.returncode == 1
     (warning,) = done.stderr.splitlines()  # one line, no traceback
     assert warning.startswith("warning: tactip_0: ") and "tactip_0.mkv: File too large" in warning

@@ -124,16 +124,15 @@ def _taxels(rec: rr.RecordingStream, episode: Episode, clock: _Clock) -> None:
     for pad, rows in episode.stream("taxels").groupby("pad", sort=False):
         part = pad_path(str(pad))
         shapes = list(zip(rows["rows"].astype(int), rows["cols"].astype(int)))
-        formats = [rr.components.ImageFormat(width=w, height=h, color_model="L", channel_datatype="F32")
-                   for h, w in dict.fromkeys(shapes)]
-        rec.log(f"taxels/{part}", rr.DepthImage.from_fields(format=formats[0], colormap="turbo", meter=1.0,
-                                                           depth_range=_range(rows["values"])), static=True)
+        grid_formats = {shape: rr.components.ImageFormat(width=shape[1], height=shape[0], color_model="L",
+                                                         channel_datatype="F32") for shape in shapes}
+        (height, width), *others = grid_formats
+        rec.log(f"taxels/{part}", rr.DepthImage.from_fields(format=grid_formats[height, width], colormap="turbo",
+                                                           meter=1.0, depth_range=_range(rows["values"])), static=True)
         buffers = [np.ascontiguousarray(v, np.float32).view(np.uint8) for v in rows["values"]]  # raw F32 bytes
-        columns = rr.DepthImage.columns(buffer=buffers) if len(formats) == 1 else rr.DepthImage.columns(
-            buffer=buffers, format=[rr.components.ImageFormat(width=w, height=h, color_model="L",
-                                                              channel_datatype="F32") for h, w in shapes])
-        rec.send_columns(f"taxels/{part}", indexes=clock.at(rows["t_ns"]), columns=columns)
-        (height, width), *others = dict.fromkeys(shapes)
+        per_row = [grid_formats[shape] for shape in shapes] if others else None  # a grid that changes
+        rec.send_columns(f"taxels/{part}", indexes=clock.at(rows["t_ns"]),
+                         columns=rr.DepthImage.columns(buffer=buffers, format=per_row))
         if not others and all(b.size == 4 * height * width for b in buffers):  # one grid, filled: its moments
             grids = np.stack([b.view(np.float32) for b in buffers]).reshape(-1, height, width)
             fingertip = is_fingertip(str(pad), episode.meta)

@@ -90,11 +90,12 @@ def open_port(port: str, baud: int) -> Any:
 
 
 class _SerialSource(Source):
-    """A source reading a serial port until stopped, each read stamped on arrival."""
+    """A source reading a serial port until stopped, each read stamped on arrival; ``sink`` is
+    told when the port is quiet, and closed with the source."""
 
-    def __init__(self, name: str, clock: HostClock, port: str, baud: int) -> None:
+    def __init__(self, name: str, clock: HostClock, port: str, baud: int, sink: ImuSink | DisplacementSink) -> None:
         super().__init__(name, clock)
-        self.port, self.baud = port, baud
+        self.port, self.baud, self._sink = port, baud, sink
         self._serial: Any = None
 
     def record(self) -> None:
@@ -121,10 +122,14 @@ class _SerialSource(Source):
 
     def idle(self) -> None:
         """Called when a read found nothing."""
+        self._sink.idle()
 
     def close(self) -> None:
-        if self._serial is not None:
-            self._serial.close()
+        try:
+            if self._serial is not None:
+                self._serial.close()
+        finally:
+            self._sink.close()
 
 
 class CycleCounter:
@@ -159,7 +164,7 @@ class WitMotionSource(_SerialSource):
 
     def __init__(self, sink: ImuSink, clock: HostClock, port: str, baud: int = 115200, *, rate_hz: float = 100.0,
                  configure: bool = True) -> None:
-        super().__init__("imu", clock, port, baud)
+        super().__init__("imu", clock, port, baud, sink)
         self.sink, self.rate_hz, self.configure = sink, rate_hz, configure
         self.commands = configuration(rate_hz) if configure else []
         self.counter = CycleCounter()
@@ -180,14 +185,10 @@ class WitMotionSource(_SerialSource):
         self.stats.stored(t_ns, self.counter.cycles - before)
         self.stats.dropped = self.counter.bad
 
-    def idle(self) -> None:
-        self.sink.idle()
-
     def close(self) -> None:
         try:
             super().close()
         finally:
-            self.sink.close()
             if self.bytes and not self.counter.cycles:  # not a WitMotion stream at this baud rate
                 self.failure = self.failure or (f"{self.port}: no WitMotion update cycle in {self.bytes} bytes "
                                                 "(another baud rate or device?); they are set aside")
@@ -214,7 +215,7 @@ class DisplacementSource(_SerialSource):
 
     def __init__(self, sink: DisplacementSink, clock: HostClock, port: str, baud: int = 9600, *,
                  line: str = DEFAULT_LINE) -> None:
-        super().__init__("displacement", clock, port, baud)
+        super().__init__("displacement", clock, port, baud, sink)
         self.sink = sink
         self.pattern = re.compile(line)
         if self.pattern.groups < 1:
@@ -233,12 +234,3 @@ class DisplacementSource(_SerialSource):
                 continue
             self.sink.add(t_ns, value)
             self.stats.stored(t_ns)
-
-    def idle(self) -> None:
-        self.sink.idle()
-
-    def close(self) -> None:
-        try:
-            super().close()
-        finally:
-            self.sink.close()

@@ -33,19 +33,17 @@ class HostClock:
 
 @dataclass
 class SourceStats:
-    """What the status line shows of a source: samples stored, first and last stamp, and what
-    was dropped (bad packets, unreadable lines, frames that could not be read)."""
+    """What the status line shows of a source: samples stored, the last stamp, and what was
+    dropped (bad packets, unreadable lines)."""
 
     samples: int = 0
     dropped: int = 0
-    first_ns: int | None = None
     last_ns: int | None = None
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def stored(self, t_ns: int, count: int = 1) -> None:
         with self.lock:
             self.samples += count
-            self.first_ns = t_ns if self.first_ns is None else self.first_ns
             self.last_ns = t_ns
 
 
@@ -61,7 +59,6 @@ class Source(threading.Thread):
     files are closed with what they hold, and the other sources go on.
     """
 
-    unit = "samples"  # what the status line counts
     # Whether a stored sample's time is the stamp this source took (frames, readings); the IMU's
     # reads are stamped on arrival, its samples timed later from them, a little earlier.
     stamps_are_sample_times = True
