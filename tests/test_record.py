@@ -544,3 +544,13 @@ def test_a_real_gelsight_video_replayed_as_camera_keeps_every_frame(tmp_path):
         assert ok and stored.shape == original.shape == (240, 320, 3)
         assert cv2.PSNR(original, stored) > 30  # JPEG at quality 90
     capture.release()
+
+
+def test_an_mcap_imu_stream_of_garbage_is_not_held_without_end(tmp_path):
+    live = McapSink(tmp_path / "x.mcap", HostClock.start()).imu()
+    for k in range(200):
+        live.add(bytes(100), 1_700_000_000_000_000_000 + k)  # 20 kB holding no packet
+        assert live.messages(final=False) == []
+    assert len(live.buffer) <= 4096 + 100 and len(live.rows) <= 4096
+    live.add(imu_bytes(3), 1_700_000_001_000_000_000)  # the IMU found after all: its cycles are made
+    assert len(live.messages(final=True)) == 2 * 3  # /imu and /imu/aux per sample

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.converters.witmotion_binary import cycle_starts, parse_imu_bin
+from tactile_data.converters.witmotion_packets import PACKET_SIZE
 from tactile_data.converters.witmotion_samples import ImuError
 from tactile_data.episode import Episode
 from tactile_data.formats.mcap_episode import McapEpisodeWriter, rewrite_mcap_episode
@@ -33,6 +34,7 @@ from tactile_data.streams import DISPLACEMENT, IMU, camera_stream
 __all__ = ["FLUSH_S", "McapSink", "REORDER_S"]
 
 FLUSH_S = 0.25  # how often messages are made and whole chunks written
+MAX_GARBAGE = 4096  # bytes kept while none holds a WitMotion packet
 REORDER_S = 0.5  # how long messages wait for earlier ones (an IMU cycle is made once the next one begins)
 
 
@@ -104,6 +106,8 @@ class _Imu(_Stream):
             self.buffer += data
             self.rows.append((self.base + len(self.buffer) - 1, t_ns))
         starts, _ = cycle_starts(bytes(self.buffer))  # as the converter cuts imu.bin
+        if not len(starts) and len(self.buffer) > MAX_GARBAGE:  # no packet at all: not held without end
+            self._drop(len(self.buffer) - PACKET_SIZE)
         end = len(self.buffer) if final else (int(starts[-1]) if len(starts) > 1 else None)
         if end is None or not len(starts) or len(self.rows) < 2:
             return []
@@ -112,11 +116,15 @@ class _Imu(_Stream):
             samples, _ = parse_imu_bin(bytes(self.buffer[:end]), offset_times=(offsets - self.base, times))
         except ImuError:  # whole cycles without a value packet: nothing to make of them
             samples = pd.DataFrame()
-        del self.buffer[:end]
-        self.base += end
-        before = [row for row in self.rows if row[0] < self.base]
-        self.rows = before[-1:] + [row for row in self.rows if row[0] >= self.base]  # one row left of the rest
+        self._drop(end)
         return list(IMU.to_messages(IMU.name, samples, IMU.name)) if len(samples) else []
+
+    def _drop(self, count: int) -> None:
+        """Forgets the first ``count`` bytes, and their rows but the last before the rest."""
+        del self.buffer[:count]
+        self.base += count
+        before = [row for row in self.rows if row[0] < self.base]
+        self.rows = before[-1:] + [row for row in self.rows if row[0] >= self.base]
 
     def set_aside(self) -> None:
         """Nothing: bytes without a cycle make no message."""
