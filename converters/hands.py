@@ -6,7 +6,8 @@ A hand's trial holds its CSV table, or a bag with a topic of its taxel message t
 bag's connection list, no message read), and the files the hand needs beside it (Robotiq's
 pads.json). Its aperture is minus the mean position of its flexion joints, its contact signal
 the summed taxels; ``phases.json`` wins over segmentation
-(:func:`~tactile_data.converters.trial.set_phases`).
+(:func:`~tactile_data.converters.trial.set_phases`). A sample holding an infinite taxel, strain
+or joint value is dropped and counted in a loss note (:func:`finite_samples`).
 """
 
 from __future__ import annotations
@@ -251,8 +252,10 @@ class HandSource(ABC, Generic[Setup]):
         found, notes = read_topics(paths, rel, {topics["taxels"]: self.TAXEL_TYPE, topics["joints"]: JOINT_STATE})
         taxels = found[topics["taxels"]]
         pads, pad_notes = self.bag_pads(rel, taxels, setup)
-        return HandRecording(taxels.t_ns, pads, joint_frame(found[topics["joints"]]), [*notes, *pad_notes],
-                             frame_id_of(taxels))
+        name = f"{', '.join(p.name for p in paths)}: "
+        t_ns, pads, lost = finite_pads(taxels.t_ns, pads, f"{name}{topics['taxels']}", rel)
+        joints, lost_joints = finite_joints(joint_frame(found[topics["joints"]]), f"{name}{topics['joints']}")
+        return HandRecording(t_ns, pads, joints, [*notes, *pad_notes, *lost, *lost_joints], frame_id_of(taxels))
 
     def read_table(self, trial: Trial, setup: Setup) -> HandRecording:
         """Reads the hand's CSV table: ``t_ns`` (or ``t_s``), the cells and efforts of
@@ -271,8 +274,13 @@ class HandSource(ABC, Generic[Setup]):
         cells = [c for pad in layout.pads for c in pad.cells]
         efforts = list(layout.efforts.values())
         positions = [c for c in columns if c.startswith(POSITION_PREFIX)]
-        t, values, notes = time_order(read_times(raw, rel), numeric_columns(raw, [*cells, *efforts, *positions], rel),
-                                      self.CSV_NAME)
+        read = [*cells, *efforts, *positions]
+        t, values = read_times(raw, rel), numeric_columns(raw, read, rel)
+        finite, lost = finite_samples(values, self.CSV_NAME, lambda row, col: f"line {row + 2}, column {read[col]}")
+        if not finite.any():
+            raise TrialError(f"{rel}: holds no sample whose values are all finite")
+        t, values, notes = time_order(t[finite], values[finite], self.CSV_NAME)
+        notes += lost
         by_column = dict(zip([*cells, *efforts, *positions], values.T))
         pads = []
         for pad in layout.pads:
@@ -364,6 +372,62 @@ def numeric_columns(raw: pd.DataFrame, columns: Sequence[str], rel: str) -> np.n
         raise TrialError(f"{rel}: {int(bad.sum())} values are not numbers (the first on line {row + 2}, "
                          f"column {columns[col]})")
     return values
+
+
+def finite_samples(values: np.ndarray, name: str, where: Callable[[int, int], str]) -> tuple[np.ndarray, list[Note]]:
+    """Which samples (rows of ``values``; NaN: no value there) hold no infinite value, and a
+    loss note for the others, which are dropped: a sensor gives numbers, and an infinite one
+    would turn every feature and loss computed from it into NaN.
+
+    Args:
+        values: ``[samples, values]``.
+        name: What the note names (``barrett.csv``, ``grasp.bag: /joint_states``).
+        where: The first infinite value's place from its row and column (``line 6, column x``).
+    """
+    bad = np.isinf(values)
+    lost = bad.any(axis=1)
+    if not lost.any():
+        return ~lost, []
+    row, col = (int(i) for i in np.argwhere(bad)[0])
+    return ~lost, [Note(f"{name}: {int(lost.sum())} of {len(lost)} samples hold values that are not finite (the "
+                        f"first at {where(row, col)}: {values[row, col]}); dropped", "loss")]
+
+
+def finite_pads(t_ns: np.ndarray, pads: Sequence[PadSeries], name: str,
+                rel: str) -> tuple[np.ndarray, list[PadSeries], list[Note]]:
+    """The taxel samples of a bag (``name``: its file and topic) without those holding an
+    infinite value (:func:`finite_samples`).
+
+    Raises:
+        TrialError: No sample is left (``rel`` names the bag).
+    """
+    values = np.concatenate([p.values for p in pads], axis=1) if pads else np.zeros((len(t_ns), 0))
+    starts = np.cumsum([0, *(p.values.shape[1] for p in pads)])
+
+    def where(row: int, col: int) -> str:
+        j = int(np.searchsorted(starts, col, "right")) - 1
+        return f"t_ns {t_ns[row]}, pad {pads[j].name} cell {col - starts[j]}"
+
+    finite, lost = finite_samples(values, name, where)
+    if not finite.any() and len(t_ns):
+        raise TrialError(f"{rel}: no taxel message whose values are all finite")
+    if not lost:
+        return t_ns, list(pads), []
+    return t_ns[finite], [p._replace(values=p.values[finite]) for p in pads], lost
+
+
+def finite_joints(joints: pd.DataFrame, name: str) -> tuple[pd.DataFrame, list[Note]]:
+    """A long-form joints stream without the readings (one joint at one time) that hold an
+    infinite value (:func:`finite_samples`; ``name``: the bag's file and topic)."""
+    columns = ["position", "velocity", "effort"]
+    values = joints[columns].to_numpy(float)
+    t_ns, names = joints["t_ns"].to_numpy(), joints["joint"].to_numpy()
+    finite, lost = finite_samples(values, name, lambda row, col: f"t_ns {t_ns[row]}, {names[row]} {columns[col]}")
+    if not lost:
+        return joints, []
+    kept = joints[finite].reset_index(drop=True)
+    kept.attrs = dict(joints.attrs)
+    return kept, lost
 
 
 def time_order(t_ns: np.ndarray, values: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, list[Note]]:

@@ -16,7 +16,6 @@ streams, phases) is :class:`tactile_data.converters.hands.HandSource`.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, TypeGuard
@@ -33,9 +32,10 @@ from tactile_data.converters.hands import (
     TableLayout,
     listing,
 )
-from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial
+from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, read_json
 from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
+from tactile_data.features import MAX_PAD_CELLS
 from tactile_data.ros.bags import TopicMessages
 
 __all__ = ["PADS_NAME", "ROBOTIQ", "Pad", "Robotiq", "finger_joints", "read_pads"]
@@ -76,6 +76,9 @@ def _pad(rel: str, index: int, entry: Any) -> Pad:
     name, rows, cols = entry["name"], entry.get("rows"), entry.get("cols")
     if not (_positive_int(rows) and _positive_int(cols)):
         raise TrialError(f"{rel}: pad {name}: rows and cols must be positive integers, not {rows!r} and {cols!r}")
+    if rows * cols > MAX_PAD_CELLS:
+        raise TrialError(f"{rel}: pad {name} declares a {rows}x{cols} grid ({rows * cols:,} cells), more than the "
+                         f"{MAX_PAD_CELLS:,} cells a pad may have")
     if not isinstance(entry.get("fingertip", False), bool):
         raise TrialError(f"{rel}: pad {name}: fingertip must be true or false")
     if not isinstance(entry.get("cells", []), list):
@@ -100,14 +103,12 @@ def read_pads(trial: Trial) -> list[Pad]:
     paper's pads have 8 to 12).
 
     Raises:
-        TrialError: Not JSON, no pads, a pad without name or grid, a cell outside its grid or
-            listed twice, a pad name used twice.
+        TrialError: Not a regular file, too large or not JSON, no pads, a pad without name or
+            grid, a grid of more than :data:`~tactile_data.features.MAX_PAD_CELLS` cells, a cell
+            outside its grid or listed twice, a pad name used twice.
     """
     rel = trial.rel(PADS_NAME)
-    try:
-        data = json.loads((trial.path / PADS_NAME).read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise TrialError(f"{rel}: not valid JSON ({error})") from None
+    data = read_json(trial.path / PADS_NAME, rel)
     entries = data.get("pads") if isinstance(data, dict) else None
     if not isinstance(entries, list) or not entries:
         raise TrialError(f'{rel}: must hold {{"pads": [...]}} with at least one pad')
@@ -199,7 +200,6 @@ def _bag_grids(rel: str, pads: Sequence[Pad], data: TopicMessages) -> list[np.nd
     """
     n = len(data.t_ns)
     index = {p.name: j for j, p in enumerate(pads)}
-    grids = [np.full((n, p.rows * p.cols), np.nan, np.float32) for p in pads]
     problems: dict[tuple[str, str], int] = {}  # (text before, after "<k> of <n> messages") -> k
     for g in data.groups:
         names = [p.name for p in g.message.pads]
@@ -211,9 +211,6 @@ def _bag_grids(rel: str, pads: Sequence[Pad], data: TopicMessages) -> list[np.nd
             pad = pads[index[got.name]]
             count = got.values.shape[1]
             wrong = (got.rows != pad.rows) | (got.cols != pad.cols) | (count != pad.rows * pad.cols)
-            if not wrong.any():
-                grids[index[got.name]][g.index] = got.values
-                continue
             grid_shapes, seen = np.unique(np.stack([got.rows[wrong], got.cols[wrong]], axis=1), axis=0,
                                           return_counts=True)
             for (rows, cols), k in zip(grid_shapes, seen):
@@ -223,6 +220,10 @@ def _bag_grids(rel: str, pads: Sequence[Pad], data: TopicMessages) -> list[np.nd
     if problems:
         (before, after), k = next(iter(problems.items()))
         raise TrialError(f"{rel}: {before}{k} of {n} messages{after}")
+    grids = [np.full((n, p.rows * p.cols), np.nan, np.float32) for p in pads]  # once the messages fit them
+    for g in data.groups:
+        for got in g.message.pads:
+            grids[index[got.name]][g.index] = got.values
     _check_cells(rel, pads, grids, "messages")
     return grids
 

@@ -27,6 +27,7 @@ from tactile_data.converters.trial import ConvertOptions
 from tactile_data.converters.trial import RowError as FailedRow
 from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
+from tactile_data.features import MAX_PAD_CELLS
 
 __all__ = ["SOURCE", "RowError", "TableError", "detect_file", "read_table"]
 
@@ -73,13 +74,15 @@ def read_table(path: Path, options: ConvertOptions) -> tuple[list[Episode | RowE
             ``unstable_when``, ``object_column``.
 
     Returns:
-        In row order, each row's episode (holding its ``taxels`` stream), or the RowError of a
-        row whose taxel cells are not all numbers (that row fails, the others convert); and the
-        file's report (one line).
+        In row order, each row's episode (holding its ``taxels`` stream; an infinite taxel value
+        is stored as NaN, with a loss note in its report), or the RowError of a row whose taxel
+        cells are not all numbers (that row fails, the others convert); and the file's report
+        (one line).
 
     Raises:
-        TableError: A missing column, a pad prefix that matches no column or columns that do not
-            run 1..n, or options that do not fit together.
+        TableError: A missing column, a pad prefix that matches no column, columns that do not
+            run 1..n or more of them than a pad may have
+            (:data:`~tactile_data.features.MAX_PAD_CELLS`), or options that do not fit together.
     """
     path = Path(path)
     name = path.name
@@ -95,12 +98,17 @@ def read_table(path: Path, options: ConvertOptions) -> tuple[list[Episode | RowE
     values: dict[str, np.ndarray] = {}
     bad_cells: list[str | None] = [None] * len(df)  # each row's first non-number, as a message
     bad_counts = np.zeros(len(df), np.int64)
+    lost_cells: list[str | None] = [None] * len(df)  # each row's first infinite number
+    lost_counts = np.zeros(len(df), np.int64)
     for pad, cols in pads.items():
         values[pad], bad = _numbers(text[:, [index[c] for c in cols]])
-        bad_counts += bad.sum(axis=1)
-        for row, col in zip(*np.nonzero(bad)):
-            if bad_cells[row] is None:
-                bad_cells[row] = f"column {cols[col]}: {text[row, index[cols[col]]]!r}"
+        infinite = np.isinf(values[pad])
+        values[pad][infinite] = np.nan
+        for mask, counts, first in ((bad, bad_counts, bad_cells), (infinite, lost_counts, lost_cells)):
+            counts += mask.sum(axis=1)
+            for row, col in zip(*np.nonzero(mask)):
+                if first[row] is None:
+                    first[row] = f"column {cols[col]}: {text[row, index[cols[col]]]!r}"
 
     n = len(df)
     used = {c for cols in pads.values() for c in cols}
@@ -124,6 +132,8 @@ def read_table(path: Path, options: ConvertOptions) -> tuple[list[Episode | RowE
             label=labels[i],
             meta={"file": name, "row": i, "columns": cells[i]},
             inputs={f"{name}#{i:0{ID_DIGITS}d}": hashes[i]},
+            report=[Note(f"{name}: row {i}: {lost_counts[i]} taxel values are not finite (first: {lost_cells[i]}); "
+                         "stored as NaN, no value", "loss")] if lost_counts[i] else [],
             sources={"taxels": partial(_snapshot, values, i)},
         ))
     return episodes, [Note(_summary(name, n, pads, labels if options.label_column is not None else None))]
@@ -140,6 +150,9 @@ def pad_columns(name: str, pad: str, prefix: str, columns: list[str]) -> list[st
     if not found:
         raise TableError(f"{name}: --pad {pad}={prefix} matches no column {prefix}1, {prefix}2, ... "
                          f"(has {describe_columns(columns)})")
+    if len(found) > MAX_PAD_CELLS:
+        raise TableError(f"{name}: pad {pad}: {len(found):,} columns {prefix}1, {prefix}2, ..., more than the "
+                         f"{MAX_PAD_CELLS:,} cells a pad may have")
     numbers = [number for number, _ in found]
     if numbers != list(range(1, len(numbers) + 1)):
         missing = sorted(set(range(1, max(numbers) + 1)) - set(numbers))

@@ -18,7 +18,9 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.episode import LABELS, PHASES, Episode, Note
-from tactile_data.errors import TrialError
+from tactile_data.errors import FileError, TrialError, reason, shown
+from tactile_data.files import not_regular
+from tactile_data.jsonfile import load_json_file
 from tactile_data.phases import Signals, resolve_phases
 from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 
@@ -138,10 +140,6 @@ class SynthSpec:
         return None if self.total is None else self.total(episodes, options)
 
 
-SPECIAL_FILES = {stat.S_IFIFO: "a FIFO", stat.S_IFSOCK: "a socket", stat.S_IFCHR: "a character device",
-                 stat.S_IFBLK: "a block device"}
-
-
 def check_file(path: Path, rel: str, max_bytes: int | None = None) -> bool:
     """Tells whether an input is there (``False``: no such entry), once it is known to be a
     regular file (links followed) of at most ``max_bytes`` (``None``: any size).
@@ -159,18 +157,11 @@ def check_file(path: Path, rel: str, max_bytes: int | None = None) -> bool:
         raise TrialError(f"{rel}: cannot be read ({error.strerror or error})") from None
     if stat.S_ISDIR(info.st_mode):
         raise TrialError(f"{rel}: is a folder, a file was expected")
-    if not stat.S_ISREG(info.st_mode):
-        raise TrialError(f"{rel}: not a regular file ({SPECIAL_FILES.get(stat.S_IFMT(info.st_mode), 'special file')}); "
-                         "only regular files are read")
+    if (problem := not_regular(info.st_mode)) is not None:
+        raise TrialError(f"{rel}: {problem}")
     if max_bytes is not None and info.st_size > max_bytes:
         raise TrialError(f"{rel}: {info.st_size:,} bytes, larger than any plausible recording (limit {max_bytes:,})")
     return True
-
-
-def _shown(value: Any) -> str:
-    """A JSON value as an error shows it: one line, clipped."""
-    text = json.dumps(value, ensure_ascii=False, default=str)
-    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _is_int(value: Any, high: int) -> bool:
@@ -215,7 +206,7 @@ def check_meta(meta: dict[str, Any], rel: str) -> None:
     for name, (valid, wanted) in FIELDS.items():
         value = _field(meta, name)
         if value is not None and not valid(value):
-            raise TrialError(f'{rel}: "{name}" must be {wanted}, not {_shown(value)}')
+            raise TrialError(f'{rel}: "{name}" must be {wanted}, not {shown(value)}')
 
 
 def read_json(path: Path, rel: str) -> Any:
@@ -227,9 +218,9 @@ def read_json(path: Path, rel: str) -> Any:
     if not check_file(path, rel, MAX_META_BYTES):
         return None
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise TrialError(f"{rel}: not valid JSON ({error})") from None
+        return load_json_file(path, MAX_META_BYTES, name=rel)
+    except (OSError, FileError) as error:  # removed or replaced since it was checked, or not JSON
+        raise TrialError(str(error) if isinstance(error, FileError) else f"{rel}: {reason(error)}") from None
 
 
 @dataclass
@@ -425,7 +416,7 @@ def parse_phases(data: Any) -> dict[str, tuple[int, int]]:
         raise ValueError("phases must be an object {phase: [start_ns, end_ns]}")
     unknown = set(data) - set(PHASES)
     if unknown:
-        raise ValueError(f"unknown phases {sorted(unknown)} (known: {', '.join(PHASES)})")
+        raise ValueError(f"unknown phases {shown(sorted(unknown))} (known: {', '.join(PHASES)})")
     phases = {}
     for name in PHASES:
         if name not in data:
@@ -433,7 +424,7 @@ def parse_phases(data: Any) -> dict[str, tuple[int, int]]:
         bounds = data[name]
         if not (isinstance(bounds, list | tuple) and len(bounds) == 2
                 and all(isinstance(b, int) and not isinstance(b, bool) for b in bounds)):
-            raise ValueError(f"{name} must be [start_ns, end_ns] in integer ns, not {bounds!r}")
+            raise ValueError(f"{name} must be [start_ns, end_ns] in integer ns, not {shown(bounds)}")
         if bounds[0] > bounds[1]:
             raise ValueError(f"{name} ends before it starts ({bounds[0]} > {bounds[1]})")
         phases[name] = (int(bounds[0]), int(bounds[1]))

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from tactile_data.frames import CROP_FRACTION, DEFAULT_SIZE, crop_square, ensure_huffman_tables, preprocess
-from tactile_data.opencv import cv2
+from tactile_data.opencv import cv2, imdecode
 
 __all__ = ["JPEG_QUALITY", "VIDEO_SUFFIXES", "VideoError", "VideoInfo", "is_video_name", "iter_frames", "probe",
            "video_names"]
@@ -130,7 +130,7 @@ def iter_frames(info: VideoInfo, *, size: int = DEFAULT_SIZE) -> Generator[tuple
                 if not ok:
                     return
                 jpeg = ensure_huffman_tables(packet.tobytes())
-                gray = cv2.imdecode(np.frombuffer(jpeg, np.uint8), flag)
+                gray = imdecode(jpeg, flag)
                 yield None if gray is None else (jpeg, preprocess(gray, size))
         else:
             yield from _reencoded(cap, size, f"{ENCODER_THREAD} {info.path.name}")

@@ -8,6 +8,7 @@ shows tracebacks.
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import os
 import signal
@@ -17,11 +18,13 @@ import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import NoReturn
 
 from tqdm import tqdm
 
 from tactile_data import __version__
 from tactile_data.atomic import DiskFull
+from tactile_data.errors import described, reason, shown_name
 
 __all__ = ["main"]
 
@@ -39,11 +42,6 @@ class CliError(Exception):
 
 def _error(message: str) -> None:
     print(f"error: {message}", file=sys.stderr)
-
-
-def _shown(name: str) -> str:
-    """A name as one line shows it (a folder name may hold a newline)."""
-    return name if name.isprintable() else ascii(name)
 
 
 def _warn(message: str) -> None:
@@ -119,8 +117,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
         try:
             summary = convert(args.src, args.out, source=args.source, formats=formats, jobs=args.jobs,
-                              overwrite=args.overwrite, verify=args.verify, size=args.size, options=options,
-                              on_start=on_start, on_result=lambda _: bar.update())
+                              overwrite=args.overwrite, verify=args.verify, size=args.size, prefix=args.prefix,
+                              options=options, on_start=on_start, on_result=lambda _: bar.update())
         except (InputError, OutputError) as error:
             raise CliError(str(error)) from None
     for note in summary.notes:
@@ -134,13 +132,13 @@ def cmd_convert(args: argparse.Namespace) -> int:
         if args.debug and result.traceback:
             print(result.traceback, file=sys.stderr)
         if result.kept_previous:
-            _warn(f"{_shown(result.episode_id)}: its episode from an earlier conversion is kept "
+            _warn(f"{shown_name(result.episode_id)}: its episode from an earlier conversion is kept "
                   "(fix the inputs and convert again, or remove it)")
     elapsed = time.perf_counter() - started
     print(f"converted {summary.count('converted')}, skipped {summary.count('skipped')} (unchanged), "
           f"failed {len(summary.failed)} of {len(summary.results)} trials in {elapsed:.1f} s -> {args.out}")
     if summary.failed:
-        print(f"failed trials: {', '.join(_shown(r.episode_id) for r in summary.failed)}", file=sys.stderr)
+        print(f"failed trials: {', '.join(shown_name(r.episode_id) for r in summary.failed)}", file=sys.stderr)
     return PROBLEMS if summary.failed else OK
 
 
@@ -217,6 +215,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     _locate(args.path)  # an unreadable PATH: exit 2 before anything starts
     if args.save is not None and args.connect is not None:
         raise CliError("--save and --connect exclude each other")
+    if args.save is not None and args.save.suffix.lower() != ".rrd":
+        raise CliError(f"{args.save}: not an .rrd name (--save writes a Rerun recording file, FILE.rrd)")
     if args.save is not None and not args.save.parent.is_dir():
         raise CliError(f"{args.save}: its folder {args.save.parent} does not exist")
     skipped: list[str] = []
@@ -266,7 +266,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         raise CliError(str(error)) from None
     print(recorder.status(average=True))
     for source, failure in failures.items():
-        _warn(f"{source}: {failure} (the other sources recorded on)")
+        _warn(f"{source}: {failure}")
     print(f"recorded {recorder.folder}" + (f"; {len(failures)} source(s) failed" if failures else "")
           + f" (convert it with: tactile-data convert {recorder.folder} OUT)")
     return PROBLEMS if failures else OK
@@ -276,16 +276,20 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from tactile_data.lock import OutputError
-    from tactile_data.models.runs import Settings, train_model
+    from tactile_data.models.runs import Settings, TrainingFailed, train_model
+    from tactile_data.torch.cache import CacheError
 
     settings = Settings(epochs=args.epochs, preset=args.preset, seed=args.seed, size=args.size, length=args.length,
                         split_by=args.split_by, test_fraction=args.test_fraction, lr=args.lr, adam_eps=args.adam_eps)
     _require_dataset(args.dataset)
     try:
         with _warnings_as_lines():
-            info = train_model(args.model, args.dataset, args.out, settings, progress=_bars(args))
+            info = train_model(args.model, args.dataset, args.out, settings, overwrite=args.overwrite,
+                               progress=_bars(args))
     except (ValueError, OutputError) as error:  # a model folder or dataset that cannot be used
         raise CliError(str(error)) from None
+    except (TrainingFailed, CacheError) as error:  # it ran, and failed
+        raise CliError(str(error), PROBLEMS) from None
     result = info["result"]
     if args.model == "klr":
         print(f"trained klr on {result['train_episodes']} grasps: c={result['c']:.4g}, sigma={result['sigma']:.4g}, "
@@ -300,6 +304,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     from tactile_data.lock import OutputError
     from tactile_data.models.runs import evaluate_models
+    from tactile_data.torch.cache import CacheError
 
     _require_dataset(args.dataset)
     try:
@@ -307,6 +312,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
             written = evaluate_models(args.model_kind, args.dataset, args.model, args.out, progress=_bars(args))
     except (ValueError, OutputError) as error:
         raise CliError(str(error)) from None
+    except CacheError as error:
+        raise CliError(str(error), PROBLEMS) from None
     print(f"wrote {', '.join(path.name for path in written)} -> {args.out}")
     return OK
 
@@ -361,6 +368,13 @@ def _positive(value: str) -> int:
     number = int(value)
     if number < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, not {number}")
+    return number
+
+
+def _positive_number(value: str) -> float:
+    number = float(value)
+    if not (math.isfinite(number) and number > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, not {value}")
     return number
 
 
@@ -425,7 +439,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verify", action="store_true",
                    help="also re-hash the outputs of unchanged episodes against their manifests; convert again "
                         "what differs (default: sizes only)")
-    p.add_argument("--size", type=_positive, default=256, help="side of the ML-ready Parquet frames (default: 256)")
+    p.add_argument("--size", type=_positive, default=256,
+                   help="side of the ML-ready Parquet frames, at most 1024 (default: 256)")
+    p.add_argument("--prefix", default="", metavar="NAME",
+                   help="put NAME before every episode id (exo- gives exo-trial_000): sessions whose trials share "
+                        "names then go into one OUT (an id that another session's episode holds is refused "
+                        "without --overwrite)")
     bags = p.add_argument_group("robot hands (bags)")
     bags.add_argument("--topic", type=_pair, action="append", default=[], metavar="NAME=TOPIC",
                       help="read stream NAME (taxels, joints) from TOPIC instead of the default (repeatable)")
@@ -509,7 +528,8 @@ def build_parser() -> argparse.ArgumentParser:
                 "NDConv network on frame triplets), klr (Hyttinen et al.'s kernel logistic regression on moment "
                 "features, one per shape prototype, (c, sigma) chosen by leave-one-object-out cross-validation) "
                 "or sequence (Guo et al.'s taxel-sequence network). OUT gets model.json, split.json and the "
-                "weights; training a network again into OUT with the same settings resumes it.")
+                "weights; training a network again into OUT with the same settings, on unchanged dataset "
+                "content, resumes it. A loss that becomes non-finite stops the training (exit 1).")
     model_and_dataset(p, "model")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="the model folder")
     p.add_argument("--epochs", type=_positive, help="training epochs (default: 30, as the paper)")
@@ -521,8 +541,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split-by", choices=["object", "random"], default="object",
                    help="hold out whole objects (default) or random episodes for testing")
     p.add_argument("--test-fraction", type=float, default=0.2, help="share held out for testing (default: 0.2)")
-    p.add_argument("--lr", type=float, help="Adam's learning rate (default: ndconv 1e-4 as the paper, sequence 1e-3)")
-    p.add_argument("--adam-eps", type=float, help="Adam's epsilon (default: ndconv 1e-3 as the paper, sequence 1e-8)")
+    p.add_argument("--lr", type=_positive_number,
+                   help="Adam's learning rate (default: ndconv 1e-4 as the paper, sequence 1e-3)")
+    p.add_argument("--adam-eps", type=_positive_number,
+                   help="Adam's epsilon (default: ndconv 1e-3 as the paper, sequence 1e-8)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh, replacing what OUT holds (another model, a failed run, other dataset content)")
 
     p = command("eval", cmd_eval, "evaluate trained models; write metrics.json, report.md, plots",
                 "Evaluate trained models on the test split saved with them and write metrics.json, report.md "
@@ -533,11 +557,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, nargs="+", required=True, metavar="DIR", help="trained model folder(s)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="where the report goes")
 
-    p = command("demo", cmd_demo, "synthesise, convert and inspect a small session",
-                "What `make demo` runs: synthesise a small session, convert it, validate and summarise it, "
-                "and print where everything went.")
+    p = command("demo", cmd_demo, "the whole pipeline on small synthetic sessions (what `make demo` runs)",
+                "What `make demo` runs, for every source (exoskeleton, Barrett, Robotiq) in turn: synthesise a "
+                "small session into OUT/raw, convert it into OUT/converted, validate and summarise it, train the "
+                "source's bundled model briefly (ndconv, sequence, klr) into OUT/models and write its report into "
+                "OUT/reports, save the episodes as Rerun recordings into OUT/recordings, and print where everything "
+                "went. Its folders in OUT are replaced. About a minute on 2 cores.")
     p.add_argument("out", type=Path, metavar="OUT")
-    p.add_argument("--episodes", type=_positive, default=6, help="trials per source (default: 6)")
+    p.add_argument("--episodes", type=_positive, default=6,
+                   help="exoskeleton trials (default: 6; the hands get at least 24)")
     return parser
 
 
@@ -550,17 +578,28 @@ def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Runs the CLI; returns the exit code."""
+def main(argv: Sequence[str] | None = None, *, exiting: bool = False) -> int:
+    """Runs the CLI; returns the exit code. The caller's SIGTERM handling is restored, but with
+    ``exiting`` (the process ends next, as :func:`run`'s does): then an interrupted run leaves
+    SIGTERM ignored, so that the process exits as the first signal asked (a later SIGTERM does not
+    kill it on its way out), and its final collection need not trace the heap (~1 s under load)."""
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return _run(build_parser().parse_args(argv))
     except KeyboardInterrupt as error:
         terminated = isinstance(error, Terminated)
         _error("terminated" if terminated else "interrupted")
+        if exiting:
+            gc.freeze()
+            previous = signal.SIG_IGN
         return 143 if terminated else 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def run() -> NoReturn:
+    """The ``tactile-data`` console script (and ``python -m tactile_data.cli``): runs the CLI and exits."""
+    sys.exit(main(exiting=True))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -575,10 +614,9 @@ def _run(args: argparse.Namespace) -> int:
     except Exception as error:  # noqa: BLE001 - one line unless --debug
         if args.debug:
             raise
-        text = str(error).strip().splitlines()[0] if str(error).strip() else ""  # one line, always
-        _error(text if isinstance(error, DiskFull) else f"{type(error).__name__}: {text}")
+        _error(reason(error) if isinstance(error, DiskFull) else described(error))  # one line, always
         return PROBLEMS
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

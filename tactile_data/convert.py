@@ -4,8 +4,11 @@ Output under ``OUT``: ``episodes/<id>.mcap``, ``dataset/`` (Parquet) and the man
 (:mod:`tactile_data.manifest`). A run holds the lock of OUT, skips episodes whose manifest
 matches their inputs and whose outputs are all there with their recorded sizes (and hashes, with
 ``verify``), and writes each episode beside the old one: an interrupted run leaves each episode as
-it was or complete. ``episodes.parquet`` is brought in step with the manifests at the end of every
-run, interrupted or not.
+it was or complete. An episode of the same id from another origin (another session, file or
+source) is never replaced but with ``overwrite``; ``prefix`` gives the ids of a session that
+joins others in one OUT. ``episodes.parquet`` is brought in step with the manifests at the end of
+every run, interrupted or not. With several jobs each trial converts in a process of its own: a
+worker that dies fails its trial alone.
 """
 
 from __future__ import annotations
@@ -22,14 +25,17 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterable
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from multiprocessing.connection import Connection, wait
+from multiprocessing.context import ForkContext, ForkServerContext, SpawnContext
 from pathlib import Path
 from typing import Any
 
 from tactile_data import __version__
+from tactile_data.annotate import prepare_keeping_annotation
 from tactile_data.atomic import DiskFull, remove_stale_temporaries, signals_deferred
 from tactile_data.converters import FILE_SOURCES, SOURCES
 from tactile_data.converters.trial import (
@@ -52,9 +58,12 @@ from tactile_data.manifest import (
     STATE_DIR,
     file_record,
     manifest_path,
+    origin,
     output_problems,
     read_manifest,
     read_manifests,
+    recorded_origin,
+    write_manifest,
 )
 from tactile_data.opencv import cv2
 from tactile_data.streams import STREAM_TABLES
@@ -62,10 +71,13 @@ from tactile_data.streams import STREAM_TABLES
 __all__ = ["ConvertSummary", "InputError", "TrialResult", "convert"]
 
 LONGEST_SUFFIX = len(".parquet")
-STOP_GRACE_S = 2.0  # how long a stopping worker may take to finish putting an episode in place
-# Set only while this process starts its forkserver: the forkserver's import of this module then
-# also warms it up (:func:`_warm_up`), and takes the variable out of its environment.
+MAX_SIZE = 1024  # --size: 4x the default, above the square of a 720p video (larger only inflates the data)
+STOP_GRACE_S = 0.5  # how long a stopping worker may take to finish putting an episode in place
+# Set (to this process's pid) only while this process starts its forkserver: the forkserver's
+# import of this module then also warms it up (:func:`_warm_up`), and takes the variable out of
+# its environment.
 WARM_UP_VARIABLE = "TACTILE_DATA_WARM_FORKSERVER"
+PoolContext = ForkContext | ForkServerContext | SpawnContext
 
 
 @dataclass(frozen=True)
@@ -80,6 +92,16 @@ class TrialJob:
     session_entry: dict[str, str]
     options: ConvertOptions = field(default_factory=ConvertOptions)
     problem: str | None = None  # why the folder cannot be converted (found while detecting)
+    prefix: str = ""  # put before every episode id
+
+    @property
+    def episode_id(self) -> str:
+        """The id of a trial's episode (a tabular file's rows add theirs to the prefix)."""
+        return self.prefix + self.path.name
+
+    def origin(self) -> dict[str, str]:
+        assert self.source is not None  # asked only of a job that converts
+        return origin(self.source, self.path, self.prefix)
 
 
 @dataclass
@@ -128,8 +150,8 @@ def remove_files(paths: Iterable[Path]) -> None:
                 raise
 
 
-def _up_to_date(job: TrialJob, manifest: dict[str, Any] | None, digest: str) -> bool:
-    if job.overwrite or manifest is None:
+def _up_to_date(job: TrialJob, manifest: dict[str, Any], digest: str) -> bool:
+    if job.overwrite:
         return False
     return (
         manifest.get("content_hash") == digest
@@ -166,8 +188,8 @@ def _commit(job: TrialJob, episode_id: str, digest: str, row: dict[str, Any], wr
     writer.stage.remove(p for p in episode_files(job.out, episode_id)
                         if p.relative_to(job.out).as_posix() not in outputs)
     manifest = {"episode_id": episode_id, "content_hash": digest, "converter_version": __version__,
-                "formats": sorted(formats | set(job.formats)), "size": job.size, "options": asdict(job.options),
-                "row": row, "outputs": outputs}
+                "origin": job.origin(), "formats": sorted(formats | set(job.formats)), "size": job.size,
+                "options": asdict(job.options), "row": row, "outputs": outputs}
     writer.stage.write_bytes(manifest_path(job.out, episode_id), json.dumps(manifest, indent=1).encode())
     writer.commit()
 
@@ -185,6 +207,41 @@ def _failed(job: TrialJob, episode_id: str, error: Exception) -> TrialResult:
                        traceback=traceback.format_exc(), kept_previous=kept)
 
 
+def _resume(job: TrialJob, episode_id: str, digest: str) -> tuple[TrialResult | None, dict[str, Any] | None]:
+    """What an earlier run leaves of an episode: its result when there is nothing to convert
+    (skipped: unchanged; failed: OUT holds this id from another origin, see
+    :func:`_replaced`), else ``None`` and the episode's previous manifest (``None`` without one
+    from the same origin: the episode it describes is another's, with ``overwrite``)."""
+    previous = read_manifest(job.out, episode_id)
+    if previous is None:
+        return None, None
+    if replaced := _replaced(job, episode_id, digest, previous):
+        return TrialResult(episode_id, "failed", replaced), None
+    if _up_to_date(job, previous, digest):
+        if recorded_origin(previous) is None:  # written before origins were recorded: now it has one
+            write_manifest(job.out, {**previous, "origin": job.origin()})
+        return TrialResult(episode_id, "skipped"), None
+    return None, previous if _same_origin(job, previous) else None
+
+
+def _same_origin(job: TrialJob, previous: dict[str, Any]) -> bool:
+    """Whether a manifest's episode came from the job's input (one that records no origin is
+    taken to)."""
+    recorded = recorded_origin(previous)
+    return recorded is None or recorded == job.origin()
+
+
+def _replaced(job: TrialJob, episode_id: str, digest: str, previous: dict[str, Any]) -> str | None:
+    """Why converting would replace an episode of the same id from another origin (``None``: it
+    would not; identical inputs make an identical episode wherever they are, a moved session)."""
+    recorded, here = recorded_origin(previous), job.origin()
+    if job.overwrite or previous["content_hash"] == digest or recorded is None or recorded == here:
+        return None
+    return (f"{episode_id}: OUT holds the episode of this id converted from {recorded['path']} "
+            f"({recorded['source']}), kept; {here['path']} ({here['source']}) would replace it (convert with "
+            "--prefix NAME to keep both, or --overwrite to replace it)")
+
+
 def _check_name(episode_id: str, out: Path) -> None:
     if not episode_id.isprintable():
         raise TrialError(f"{ascii(episode_id)}: the name holds control characters (a newline?); rename the folder")
@@ -199,7 +256,7 @@ def _check_name(episode_id: str, out: Path) -> None:
 def trial_inputs(job: TrialJob) -> dict[str, str]:
     """Input name -> SHA-256: every file of the trial, its row of the session's labels.csv, and
     the options that shape the episode."""
-    inputs = hash_inputs(input_files(job.path), job.path)
+    inputs = hash_inputs(input_files(job.path, out=job.out), job.path)
     if job.session_entry:
         row = json.dumps(job.session_entry, sort_keys=True).encode()
         inputs["../labels.csv#" + job.path.name] = hashlib.sha256(row).hexdigest()
@@ -210,22 +267,24 @@ def trial_inputs(job: TrialJob) -> dict[str, str]:
 
 def convert_one(job: TrialJob) -> TrialResult:
     """Converts one trial (in a worker process); never raises but for interruptions."""
-    episode_id = job.path.name
+    episode_id = job.episode_id
     try:
         if job.problem is not None or job.source is None:
             raise TrialError(job.problem or f"{episode_id}: no source")
         _check_name(episode_id, job.out)
         inputs = trial_inputs(job)
         digest = content_hash(inputs)
-        previous = read_manifest(job.out, episode_id)
-        if _up_to_date(job, previous, digest):
-            return TrialResult(episode_id, "skipped")
+        done, previous = _resume(job, episode_id, digest)
+        if done is not None:
+            return done
         trial = Trial.open(job.path, job.session_entry)
         with EpisodeWriter(job.out, episode_id, job.formats) as writer:
             episode = SOURCES[job.source].convert_trial(trial, writer, size=job.size, options=job.options)
+            episode.episode_id = episode_id  # the trial's name, and the prefix
             episode.inputs, episode.converter_version = inputs, __version__
             episode.report += trial.conflicts()
-            _commit(job, episode_id, digest, writer.prepare(episode), writer, previous)
+            _commit(job, episode_id, digest, prepare_keeping_annotation(writer, episode, previous), writer,
+                    previous)
         return TrialResult(episode_id, "converted", report=episode.report)
     except Exception as error:  # noqa: BLE001 - one bad trial never stops the others
         return _failed(job, episode_id, error)
@@ -242,10 +301,12 @@ def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None],
         raise InputError(str(error)) from None
     if on_start:
         on_start(len(episodes))
-    ids = {e.episode_id for e in episodes if isinstance(e, Episode)}
+    for episode in episodes:
+        episode.episode_id = job.prefix + episode.episode_id
+    ids = {e.episode_id for e in episodes}
     for manifest in read_manifests(job.out):  # rows that left the file leave no episode behind
         name = manifest["episode_id"]
-        if name.startswith(f"{job.path.stem}-") and name[len(job.path.stem) + 1:].isdigit() and name not in ids:
+        if name not in ids and _row_of(job, manifest):
             remove_files([*episode_files(job.out, name), manifest_path(job.out, name)])
     for episode in episodes:
         if not isinstance(episode, Episode):  # this row cannot be read: it fails, the others go on
@@ -255,18 +316,30 @@ def convert_rows(job: TrialJob, collect: Callable[[TrialResult], None],
             if job.options != ConvertOptions():
                 episode.inputs["#options"] = job.options.digest()
             digest = content_hash(episode.inputs)
-            previous = read_manifest(job.out, episode.episode_id)
-            if _up_to_date(job, previous, digest):
-                collect(TrialResult(episode.episode_id, "skipped"))
+            done, previous = _resume(job, episode.episode_id, digest)
+            if done is not None:
+                collect(done)
                 continue
             episode.converter_version = __version__
             episode.report = [*report, *episode.report]
             with EpisodeWriter(job.out, episode.episode_id, job.formats) as writer:
                 fill_writer(writer, episode, size=job.size)
-                _commit(job, episode.episode_id, digest, writer.prepare(episode), writer, previous)
+                _commit(job, episode.episode_id, digest, prepare_keeping_annotation(writer, episode, previous),
+                        writer, previous)
             collect(TrialResult(episode.episode_id, "converted", report=episode.report))
         except Exception as error:  # noqa: BLE001 - one bad row never stops the others
             collect(_failed(job, episode.episode_id, error))
+
+
+def _row_of(job: TrialJob, manifest: dict[str, Any]) -> bool:
+    """Whether an episode was converted from a row of this tabular file. One whose manifest
+    records no origin is judged by its id (``<stem>-<row>``) and its source."""
+    recorded = recorded_origin(manifest)
+    if recorded is not None:
+        return recorded == job.origin()
+    name, stem = manifest["episode_id"], job.path.stem
+    return (manifest["row"].get("source") == job.source and name.startswith(f"{stem}-")
+            and name[len(stem) + 1:].isdigit())
 
 
 # --- the process pool ---------------------------------------------------------------------------
@@ -276,20 +349,46 @@ def _init_worker(parent: int) -> None:
     cv2.setNumThreads(1)  # one trial per core: OpenCV's own threads would only compete
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    threading.Thread(target=_exit_with, args=(parent,), daemon=True, name="parent-watch").start()
+    _watch(parent)
 
 
-def _exit_with(parent: int) -> None:
-    """Ends this worker when the converting process ends, however it ends (a forkserver's
-    workers are not its children, so the kernel would not tell them)."""
+def _watch(parent: int, stop: int | None = None) -> threading.Thread:
+    """Starts the thread of :func:`_exit_with`."""
+    thread = threading.Thread(target=_exit_with, args=(parent, stop), daemon=True, name="parent-watch")
+    thread.start()
+    return thread
+
+
+def _exit_with(parent: int, stop: int | None = None) -> None:
+    """Ends this process when ``parent`` ends, however it ends (a forkserver's workers are not its
+    children, so the kernel would not tell them); returns instead once the pipe end ``stop`` is
+    readable."""
+    stops = [] if stop is None else [stop]
     try:
         fd = os.pidfd_open(parent)
     except (AttributeError, OSError):  # no pidfd (not Linux): poll
         while _alive(parent):
-            time.sleep(0.5)
+            if select.select(stops, [], [], 0.5)[0]:
+                return
     else:
-        select.select([fd], [], [])  # readable once the process has exited
+        if fd not in select.select([fd, *stops], [], [])[0]:  # a pidfd is readable once its process exited
+            os.close(fd)
+            return
     os._exit(1)
+
+
+@contextmanager
+def _ended_with(parent: int) -> Iterator[None]:
+    """Ends this process if ``parent`` ends during the block (or has ended)."""
+    stop, release = os.pipe()
+    watch = _watch(parent, stop)
+    try:
+        yield
+    finally:
+        os.write(release, b"\0")
+        watch.join()
+        os.close(stop)
+        os.close(release)
 
 
 def _alive(pid: int) -> bool:
@@ -302,7 +401,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _pool_context() -> multiprocessing.context.BaseContext:
+def _pool_context() -> PoolContext:
     """fork when this process has one thread (workers start at once, nothing imported again);
     else forkserver (fork after threads can deadlock), started warm (:func:`_start_forkserver`).
 
@@ -315,11 +414,12 @@ def _pool_context() -> multiprocessing.context.BaseContext:
     if "forkserver" in methods:
         context = multiprocessing.get_context("forkserver")
         _start_forkserver(context)
+        _wait_until_serving(context)
         return context
     return multiprocessing.get_context("spawn")
 
 
-def _start_forkserver(context: multiprocessing.context.BaseContext) -> None:
+def _start_forkserver(context: ForkServerContext) -> None:
     """Starts this process's forkserver if it is not running, with the main module and this one
     preloaded and warmed up: every worker forked from it starts ready, in this pool and in every
     later one of this process. The forkserver does this once; its workers would each do it for
@@ -330,11 +430,27 @@ def _start_forkserver(context: multiprocessing.context.BaseContext) -> None:
     from multiprocessing import forkserver
 
     context.set_forkserver_preload(["__main__", __name__])
-    os.environ[WARM_UP_VARIABLE] = "1"
+    os.environ[WARM_UP_VARIABLE] = str(os.getpid())
     try:
         forkserver.ensure_running()
     finally:
         os.environ.pop(WARM_UP_VARIABLE, None)
+
+
+def _wait_until_serving(context: ForkServerContext) -> None:
+    """Waits until the forkserver serves, interruptibly. It answers its first request only once
+    warm (seconds under load), and a worker's start holds signals back (:func:`_start_worker`):
+    the wait is a process that does nothing, started in a thread of its own. Interrupted, the
+    thread is left to finish it (or the forkserver, ending with this process, never forks it)."""
+    probe = context.Process(target=_nothing, daemon=True, name="forkserver probe")
+    starting = threading.Thread(target=probe.start, daemon=True, name="forkserver-probe")
+    starting.start()
+    starting.join()
+    probe.join()
+
+
+def _nothing() -> None:
+    """The process of :func:`_wait_until_serving`."""
 
 
 def _warm_up() -> None:
@@ -356,42 +472,93 @@ def _warm_up() -> None:
         pass
 
 
-def _stop(pool: ProcessPoolExecutor) -> None:
-    """Stops a pool at once: pending trials cancelled, running ones abandoned. SIGTERM ends a
-    worker at once, except during the few renames that put an episode in place (held back
-    there); SIGKILL follows for any that does not end. The caller removes their temporaries."""
-    processes = list(getattr(pool, "_processes", {}).values())  # the executor offers no terminate
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
+def _work(job: TrialJob, results: Connection, parent: int) -> None:
+    """A worker process: converts one trial and sends its result back."""
+    _init_worker(parent)
+    results.send(convert_one(job))
+
+
+@dataclass
+class Worker:
+    """One trial converting in a process of its own: a worker that dies (a segfault, the
+    out-of-memory killer) fails its trial alone, and the next trial starts in a fresh process."""
+
+    job: TrialJob
+    process: multiprocessing.process.BaseProcess
+    results: Connection  # readable once the result is there or the worker is gone
+
+    def result(self) -> TrialResult:
+        """Its trial's result, or the trial's failure when the worker died without one."""
+        try:
+            result: TrialResult | None = self.results.recv()
+        except (EOFError, OSError):  # nothing, or half a result
+            result = None
+        self.results.close()
+        self.process.join()
+        if result is not None:
+            return result
+        name = self.job.episode_id
+        return TrialResult(name, "failed", f"{name}: its worker process died ({_ending(self.process.exitcode)}); "
+                                           "the other trials went on")
+
+
+def _ending(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit code {exitcode}"
+
+
+def _start_worker(context: PoolContext, job: TrialJob, running: dict[Connection, Worker]) -> None:
+    """Starts a process converting ``job`` (in ``running`` before it starts). Signals wait for the
+    start (a few milliseconds: the forkserver is warm): a worker started halfway would read half
+    its data, print a traceback, or convert on unseen."""
+    results, sender = context.Pipe(duplex=False)
+    process = context.Process(target=_work, args=(job, sender, os.getpid()), name=f"convert {job.path.name}",
+                              daemon=True)
+    running[results] = Worker(job, process, results)
+    with signals_deferred():
+        try:
+            process.start()
+        finally:
+            sender.close()  # the worker has its own: its end of the pipe closes with it
+
+
+def _stop(workers: Iterable[Worker]) -> None:
+    """Stops workers at once. SIGTERM ends a worker at once, except during the few renames that
+    put an episode in place (held back there); SIGKILL follows for any that does not end within
+    :data:`STOP_GRACE_S`. The caller removes their temporaries."""
+    workers = list(workers)
+    started = [w.process for w in workers if w.process.pid is not None]  # a start that failed has none
+    for process in started:
         process.terminate()
     deadline = time.monotonic() + STOP_GRACE_S
-    for process in processes:
+    for process in started:
         process.join(max(0.0, deadline - time.monotonic()))
         if process.is_alive():
             process.kill()
             process.join()
-    pool.shutdown(wait=True)
+    for worker in workers:
+        worker.results.close()
 
 
 def _run_pool(jobs: list[TrialJob], workers: int, on_result: Callable[[TrialResult], None]) -> None:
-    pool: ProcessPoolExecutor | None = None
+    """Converts the trials in up to ``workers`` processes at a time, one process per trial."""
+    context = _pool_context()
+    waiting = deque(jobs)
+    running: dict[Connection, Worker] = {}
     try:
-        with signals_deferred():  # a worker half-started by an interrupted submit would outlive us
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=_init_worker,
-                                       initargs=(os.getpid(),))
-            futures: dict[Future[TrialResult], TrialJob] = {pool.submit(convert_one, job): job for job in jobs}
-        for future in as_completed(futures):
-            try:
-                result = future.result()
-            except BrokenProcessPool as error:  # a worker died (segfault, out of memory)
-                name = futures[future].path.name
-                result = TrialResult(name, "failed", f"{name}: its worker process died ({error})")
-            on_result(result)
+        while waiting or running:
+            while waiting and len(running) < workers:
+                _start_worker(context, waiting.popleft(), running)
+            ready = set(wait(list(running)))
+            for results in [r for r in running if r in ready]:
+                on_result(running.pop(results).result())
     except BaseException:
-        if pool is not None:
-            _stop(pool)
+        _stop(running.values())
         raise
-    pool.shutdown(wait=True)
 
 
 # --- convert ------------------------------------------------------------------------------------
@@ -406,6 +573,7 @@ def convert(
     overwrite: bool = False,
     verify: bool = False,
     size: int = DEFAULT_SIZE,
+    prefix: str = "",
     options: ConvertOptions | None = None,
     on_start: Callable[[int], None] | None = None,
     on_result: Callable[[TrialResult], None] | None = None,
@@ -420,19 +588,23 @@ def convert(
         jobs: Worker processes (1: convert in this process).
         overwrite: Convert again even where the inputs are unchanged.
         verify: Also re-hash the outputs of unchanged episodes; convert again what differs.
-        size: Side of the ML-ready frames in Parquet.
+        size: Side of the ML-ready frames in Parquet (1 to :data:`MAX_SIZE`).
+        prefix: Put before every episode id: sessions whose trials share names can be
+            converted into one ``out`` (``exo-`` and ``barrett-``: ``exo-trial_000``, ...).
         options: Topics, assessment parameters, tabular columns (:class:`ConvertOptions`).
         on_start: Called with the number of trials found (sizes a progress bar).
         on_result: Called after each trial.
 
     Raises:
-        InputError: ``src`` cannot be read as a session, trial or table, or ``out`` is not a folder.
+        InputError: ``src`` cannot be read as a session, trial or table (a convert output is
+            none), ``out`` is not a folder, or ``size`` or ``prefix`` cannot be used.
         OutputInUse: Another process is converting or annotating into ``out``.
     """
     options = options or ConvertOptions()
+    _check_settings(size, prefix)
     if src.is_file():
         kind = _file_source(src, source)
-        todo = [TrialJob(src, kind, out, tuple(formats), overwrite, verify, size, {}, options)]
+        todo = [TrialJob(src, kind, out, tuple(formats), overwrite, verify, size, {}, options, prefix=prefix)]
         notes: list[str] = []
     else:
         found = find_trials(src, source, out=out)
@@ -445,7 +617,7 @@ def convert(
         notes = found.notes + ([f"{found.session.name}/labels.csv: rows for trials that are not in the session: "
                                 f"{', '.join(orphans)} (not read)"] if orphans else [])
         todo = [TrialJob(t.path, t.source, out, tuple(formats), overwrite, verify, size,
-                         labels.get(t.path.name, {}), options, t.problem) for t in found.trials]
+                         labels.get(t.path.name, {}), options, t.problem, prefix) for t in found.trials]
     _make_folder(out)
     results, collect = _collector(on_result)
     with output_lock(out):
@@ -460,6 +632,15 @@ def convert(
                 _remove_temporaries(out)
                 _write_episodes_table(out)
     return ConvertSummary(sorted(results, key=lambda r: r.episode_id), out, notes)
+
+
+def _check_settings(size: int, prefix: str) -> None:
+    """Refuses a frame size or an id prefix that cannot make outputs, before anything is read."""
+    if not 1 <= size <= MAX_SIZE:
+        raise InputError(f"--size {size}: the side of the ML-ready frames is 1 to {MAX_SIZE} pixels")
+    if prefix and (not prefix.isprintable() or "/" in prefix or prefix.startswith(".")):
+        raise InputError(f"--prefix {ascii(prefix)}: it begins every episode's file name: printable, no '/', "
+                         "not starting with '.'")
 
 
 def _convert_trials(todo: list[TrialJob], jobs: int, collect: Callable[[TrialResult], None],
@@ -508,9 +689,11 @@ def _make_folder(out: Path) -> None:
 
 
 def _own_folders(out: Path) -> list[Path]:
-    """The folders of OUT that hold our files (and may hold our temporaries)."""
-    dataset = out / "dataset"
-    return [out / "episodes", dataset, out / STATE_DIR, *(dataset / t for t in STREAM_TABLES)]
+    """The folders of OUT that hold our files (and may hold our temporaries), but those reached
+    through a link: a linked folder is not OUT's own (another output may be writing there)."""
+    dataset, real = out / "dataset", out.resolve()
+    folders = [out / "episodes", dataset, out / STATE_DIR, *(dataset / t for t in STREAM_TABLES)]
+    return [f for f in folders if f.resolve() == real / f.relative_to(out)]
 
 
 def _remove_temporaries(out: Path) -> None:
@@ -526,14 +709,17 @@ def _write_episodes_table(out: Path) -> None:
 
 def _warm_forkserver() -> None:
     """In the forkserver that :func:`_start_forkserver` spawned (it imports this module): warms it
-    up, Ctrl-C left to the parent meanwhile (as the forkserver leaves it once it serves); then
-    freezes what it holds out of the garbage collector's sight, so that the collections of the
-    workers forked from it do not copy its memory page by page."""
-    if os.environ.pop(WARM_UP_VARIABLE, None) != "1" or threading.current_thread() is not threading.main_thread():
+    up, Ctrl-C left to the parent meanwhile (as the forkserver leaves it once it serves), ending
+    if the parent ends (a convert stopped meanwhile leaves no forkserver behind); then freezes
+    what it holds out of the garbage collector's sight, so that the collections of the workers
+    forked from it do not copy its memory page by page."""
+    parent = os.environ.pop(WARM_UP_VARIABLE, "")
+    if not parent.isdigit() or threading.current_thread() is not threading.main_thread():
         return
     interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        _warm_up()
+        with _ended_with(int(parent)):
+            _warm_up()
     finally:
         signal.signal(signal.SIGINT, interrupt)
     gc.collect()

@@ -71,8 +71,8 @@ def _save_recording(source: str, converted: Path, out: Path) -> None:
 
 
 def run_demo(out: Path, *, quiet: bool = False, episodes: int = 6) -> int:
-    """Synthesises a session of every source, converts, validates and summarises it, and trains
-    and evaluates its model.
+    """Synthesises a session of every source, converts, validates and summarises it, trains and
+    evaluates its model, and saves its episodes as Rerun recordings.
 
     Returns:
         The exit code: 0, or 1 when a trial failed or validation found problems.

@@ -3,7 +3,8 @@ one-line reason it cannot be converted, and the input files of a trial.
 
 Detection runs per trial: whatever goes wrong in one folder (a bag of random bytes, a FIFO where a
 file should be) becomes that trial's error, never the session's. Only regular files are read, and
-none larger than any plausible recording.
+none larger than any plausible recording. The output folder and the folders convert writes in it
+are never inputs, wherever OUT is (the session itself, or inside a trial).
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from pathlib import Path
 from tactile_data.converters import FILE_SOURCES, SOURCES, detect_source, expected_files
 from tactile_data.converters.trial import MAX_DATA_BYTES, check_file
 from tactile_data.errors import TrialError
-from tactile_data.manifest import STATE_DIR
+from tactile_data.manifest import STATE_DIR, is_convert_output
 
-__all__ = ["Discovery", "Found", "InputError", "MAX_STREAMED_BYTES", "find_trials", "input_files"]
+__all__ = ["Discovery", "Found", "InputError", "MAX_STREAMED_BYTES", "find_trials", "input_files", "output_folders"]
 
 READ_WHOLE = {".csv", ".txt", ".json", ".bin", ".yaml", ".yml", ".msg"}  # inputs parsed in memory
 MAX_STREAMED_BYTES = 16 << 30  # videos and bags, read as a stream: an hour of 1280x720 MJPEG
@@ -51,20 +52,31 @@ def _limit(path: Path) -> int:
     return MAX_DATA_BYTES if path.suffix.lower() in READ_WHOLE else MAX_STREAMED_BYTES
 
 
-def input_files(trial_dir: Path) -> list[Path]:
-    """Every input file of a trial (bag folders included), hidden names excepted, sorted.
+def output_folders(out: Path | None) -> frozenset[Path]:
+    """OUT and the folders convert writes in it (resolved): never an input, never a trial."""
+    if out is None:
+        return frozenset()
+    return frozenset(p.resolve() for p in (out, out / "episodes", out / "dataset", out / STATE_DIR))
+
+
+def input_files(trial_dir: Path, *, out: Path | None = None) -> list[Path]:
+    """Every input file of a trial (bag folders included), hidden names and the output folder
+    ``out`` excepted, sorted.
 
     Raises:
         TrialError: An entry is not a regular file or folder, or is too large (see
             :func:`check_file`).
     """
     files: list[Path] = []
+    outputs = output_folders(out)
 
     def walk(folder: Path, depth: int) -> None:
         for entry in sorted(os.scandir(folder), key=lambda e: e.name):
             if entry.name.startswith("."):
                 continue
             path = Path(entry.path)
+            if outputs and entry.is_dir() and path.resolve() in outputs:
+                continue
             if entry.is_dir():  # follows links: a linked bag folder is read like a folder
                 if depth < MAX_DEPTH:
                     walk(path, depth + 1)
@@ -76,10 +88,10 @@ def input_files(trial_dir: Path) -> list[Path]:
     return files
 
 
-def _detect(folder: Path, source: str) -> Found:
+def _detect(folder: Path, source: str, out: Path | None) -> Found:
     """Detects one folder's source; any failure is that folder's problem."""
     try:
-        input_files(folder)
+        input_files(folder, out=out)
         found = detect_source(folder, None if source == "auto" else [source])
     except TrialError as error:
         return Found(folder, problem=str(error))
@@ -95,11 +107,13 @@ def find_trials(src: Path, source: str = "auto", *, out: Path | None = None) -> 
     """Finds the trial folder ``src``, or the trials of the session folder ``src``.
 
     A session's sub-folder that no source recognises comes back with its problem (it becomes a
-    failed trial, not a silent omission). Hidden folders are not trials (a note says so); the
-    output folder ``out`` and any other convert output inside the session are passed over.
+    failed trial, not a silent omission). Hidden folders and other convert outputs inside the
+    session are not trials (a note names each); the folders of the convert output (``out``,
+    ``src`` itself when a session was converted into itself) are passed over.
 
     Raises:
-        InputError: ``src`` is missing, not a folder, or neither a trial nor a session.
+        InputError: ``src`` is missing, not a folder, a convert output holding no trials, or
+            neither a trial nor a session.
     """
     if not src.exists():
         raise InputError(f"{src}: no such file or folder")
@@ -109,17 +123,22 @@ def find_trials(src: Path, source: str = "auto", *, out: Path | None = None) -> 
         raise InputError(f"{src}: --source {source} takes one .csv file, not a folder")
     if source != "auto" and source not in SOURCES:
         raise InputError(f"unknown source {source!r} (known: auto, {', '.join(SOURCES)})")
-    itself = _detect(src, source)
+    itself = _detect(src, source, out)
     if itself.source:
         return Discovery([itself], src.parent)
-    skip = out.resolve() if out is not None else None
-    folders = [d for d in sorted(src.iterdir())
-               if d.is_dir() and d.resolve() != skip and not (d / STATE_DIR).is_dir()]  # convert outputs
+    outputs = output_folders(out) | (output_folders(src) if is_convert_output(src) else frozenset())
+    folders = [d for d in sorted(src.iterdir()) if d.is_dir() and d.resolve() not in outputs]
+    converted = [d.name for d in folders if is_convert_output(d)]
+    folders = [d for d in folders if d.name not in converted]
     hidden = [d.name for d in folders if d.name.startswith(".")]
-    trials = [_detect(d, source) for d in folders if not d.name.startswith(".")]
+    trials = [_detect(d, source, out) for d in folders if not d.name.startswith(".")]
+    if not trials and is_convert_output(src):
+        raise InputError(f"{src}: a convert output, not a raw session or trial (convert the raw session it "
+                         "came from)")
     if all(t.unknown for t in trials):  # a trial with a problem of its own fails alone instead
         wanted = "any known source" if source == "auto" else f"source {source}"
         reason = expected_files() if itself.unknown or itself.problem is None else itself.problem
         raise InputError(f"{src}: not a session or trial folder of {wanted} ({reason})")
-    notes = [f"{src.name}: hidden folders are not trials: {', '.join(hidden)} (not read)"] if hidden else []
+    passed = (("hidden folders", hidden), ("convert outputs", converted))
+    notes = [f"{src.name}: {what} are not trials: {', '.join(names)} (not read)" for what, names in passed if names]
     return Discovery(trials, src, notes)

@@ -10,15 +10,19 @@ from typing import Any, Literal, get_args
 import numpy as np
 import pandas as pd
 
-from tactile_data.opencv import cv2
+from tactile_data.opencv import cv2, imdecode
 from tactile_data.streams import is_frame_stream
 
-__all__ = ["LABELS", "PHASES", "Episode", "Frame", "Note", "NoteKind", "is_frame_stream"]
+__all__ = ["LABELS", "MAX_FRAME_PIXELS", "PHASES", "Episode", "Frame", "Note", "NoteKind", "declared_size",
+           "is_frame_stream"]
 
 PHASES = ("approach", "grasp", "lift")
 LABELS = ("stable", "unstable")
 NoteKind = Literal["info", "warning", "repair", "loss"]
 NOTE_KINDS: tuple[NoteKind, ...] = get_args(NoteKind)
+MAX_FRAME_PIXELS = 1 << 25  # 33.5 megapixels (8K video has 33.2): a frame declaring more is refused undecoded
+JPEG_FRAME_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}  # SOF0..SOF15 (not DHT, JPG, DAC)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,31 @@ class Note:
         raise ValueError(f"not a report note: {value!r}")
 
 
+def declared_size(data: bytes) -> tuple[int, int] | None:
+    """The ``(height, width)`` that a JPEG or PNG image declares in its header, read without
+    decoding it, as libjpeg finds it (``None``: neither, or no size before the image data)."""
+    if data.startswith(PNG_SIGNATURE) and data[12:16] == b"IHDR":
+        return int.from_bytes(data[20:24], "big"), int.from_bytes(data[16:20], "big")
+    if not data.startswith(b"\xff\xd8"):
+        return None
+    at = 2
+    while 0 <= at and at + 4 <= len(data):
+        if data[at] != 0xFF:  # bytes between markers, which libjpeg skips too
+            at = data.find(b"\xff", at)
+            continue
+        marker = data[at + 1]
+        if marker == 0xFF or marker == 0x01 or 0xD0 <= marker <= 0xD7:  # fill byte, or a marker without length
+            at += 1 if marker == 0xFF else 2
+        elif marker in JPEG_FRAME_MARKERS:  # length, precision, height, width
+            return (int.from_bytes(data[at + 5:at + 7], "big"), int.from_bytes(data[at + 7:at + 9], "big")
+                    ) if at + 9 <= len(data) else None
+        elif marker == 0xDA:  # the image data start before any frame header
+            return None
+        else:
+            at += 2 + int.from_bytes(data[at + 2:at + 4], "big")
+    return None
+
+
 class Frame:
     """One tactile image, decoded on first use (``np.asarray(frame)``).
 
@@ -80,11 +109,23 @@ class Frame:
         self.shape = shape
 
     def to_numpy(self) -> np.ndarray:
-        """Returns the image: uint8, ``[H, W]`` grayscale or ``[H, W, 3]`` BGR."""
+        """Returns the image: uint8, ``[H, W]`` grayscale or ``[H, W, 3]`` BGR.
+
+        Raises:
+            ValueError: It does not decode, is no JPEG or PNG image, or declares more than
+                :data:`MAX_FRAME_PIXELS` (refused before decoding: a few bytes may declare gigapixels).
+        """
         if self.encoding == "mono8":
             assert self.shape is not None
             return np.frombuffer(self.data, np.uint8).reshape(self.shape)
-        image = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_UNCHANGED)
+        size = declared_size(self.data)
+        if size is None:
+            raise ValueError(f"cannot decode {self.encoding} frame of {len(self.data)} bytes (no JPEG or PNG header "
+                             "with its size)")
+        if size[0] * size[1] > MAX_FRAME_PIXELS:
+            raise ValueError(f"a {self.encoding} frame of {len(self.data)} bytes declares {size[1]}x{size[0]} pixels, "
+                             f"more than {MAX_FRAME_PIXELS:,}: refused undecoded")
+        image = imdecode(self.data, cv2.IMREAD_UNCHANGED)
         if image is None:
             raise ValueError(f"cannot decode {self.encoding} frame of {len(self.data)} bytes")
         return image

@@ -1,6 +1,7 @@
-"""Hyttinen et al.'s tactile features, in numpy (no torch): image moments of a pad's grid, and
-which pads are fingertips (moments of order 1) or not (order 0). Used by
-:class:`~tactile_data.torch.MomentFeatureDataset` and drawn by the viewer."""
+"""Taxel pads in numpy (no torch): the largest grid a pad may have, Hyttinen et al.'s tactile
+features (image moments of a pad's grid) and which pads are fingertips (moments of order 1) or
+not (order 0). Used by the converters, the Parquet reader,
+:class:`~tactile_data.torch.MomentFeatureDataset` and the viewer."""
 
 from __future__ import annotations
 
@@ -8,7 +9,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["is_fingertip", "moment_names", "pad_moments"]
+__all__ = ["MAX_PAD_CELLS", "is_fingertip", "moment_names", "pad_moments"]
+
+# The most cells (rows x cols) one pad's grid may declare: 64 x 64. Real pads have 8 to 24 cells
+# (Robotiq, Barrett, BioTac), tactile skins a few hundred a patch. Checked before anything is
+# allocated for a pad: in pads.json, bags, CSV tables and the Parquet taxels table.
+MAX_PAD_CELLS = 4096
 
 
 def pad_moments(grid: np.ndarray, order: int) -> np.ndarray:

@@ -8,10 +8,10 @@ from typing import Any
 
 from tactile_data.episode import PHASES, Episode
 from tactile_data.errors import EpisodeFileError
-from tactile_data.formats.episode_record import from_fields
+from tactile_data.formats.episode_record import FieldError, from_fields
 from tactile_data.formats.mcap_episode import METADATA_NAME, open_mcap
 from tactile_data.formats.parquet_dataset import StreamStats, episode_row, read_episode_rows
-from tactile_data.locate import Located
+from tactile_data.locate import IdClaims, Located
 from tactile_data.streams import find_kind, stream_of_topic
 
 __all__ = ["describe"]
@@ -28,7 +28,10 @@ def _mcap_row(path: Path) -> dict[str, Any]:
             kind = find_kind(stream) if stream else None
             if stream and kind is not None and channel.topic == kind.topics_of(stream)[0].name:
                 stats.setdefault(stream, StreamStats()).add(message.log_time)
-        episode = from_fields(fields) if fields else Episode(episode_id=path.stem, source="?")
+        try:
+            episode = from_fields(fields) if fields else Episode(episode_id=path.stem, source="?")
+        except FieldError as error:
+            raise EpisodeFileError(path, f"metadata record: {error}") from None
     return episode_row(episode, stats=stats, mcap_path=path.name)
 
 
@@ -37,12 +40,17 @@ def _s(t: float, t0: float) -> str:
 
 
 def _text(value: object) -> str:
-    return "-" if value is None else str(value)
+    """A value as one line shows it: ``-`` for none, text escaped as ``validate`` does (a
+    newline or terminal escape in an id is shown, not obeyed)."""
+    if value is None:
+        return "-"
+    text = str(value)
+    return text if text.isprintable() else repr(text)
 
 
 def _lines(row: dict[str, Any]) -> list[str]:
     duration = "-" if row["duration_s"] is None else f"{row['duration_s']:.2f}"
-    lines = [f"{row['episode_id']}  source={row['source']}  object={_text(row['object'])}  "
+    lines = [f"{_text(row['episode_id'])}  source={_text(row['source'])}  object={_text(row['object'])}  "
              f"label={_text(row['label'])}  duration={duration} s"]
     phases = [p for p in PHASES if row.get(f"{p}_start_ns") is not None]
     if phases:
@@ -52,13 +60,14 @@ def _lines(row: dict[str, Any]) -> list[str]:
         lines.append(f"  phases ({row['phases_method']}): {spans}")
     for stream in row["streams"]:
         rate = "" if stream["rate_hz"] is None else f" at {stream['rate_hz']:.1f} Hz"
-        lines.append(f"  {stream['stream']:<14}{stream['count']:>7} samples{rate}")
+        lines.append(f"  {_text(stream['stream']):<14}{stream['count']:>7} samples{rate}")
     return lines
 
 
 def describe(located: Located) -> tuple[list[str], list[str]]:
     """Returns the summary lines of the episodes under a located PATH, and the MCAP files that
-    could not be read (one line each; the others are summarised).
+    could not be read or hold an episode id that another file holds (one line each; the others
+    are summarised).
 
     Raises:
         EpisodeFileError: The dataset's ``episodes.parquet`` or ``streams.parquet`` is truncated
@@ -71,14 +80,17 @@ def describe(located: Located) -> tuple[list[str], list[str]]:
         where = f"dataset {located.dataset}"
     else:
         rows = []
+        claims = IdClaims()
         for path in located.mcaps:
             try:
-                rows.append(_mcap_row(path))
+                row = _mcap_row(path)
+                claims.claim(row["episode_id"], path)
+                rows.append(row)
             except EpisodeFileError as error:
                 problems.append(str(error))
             except OSError as error:
                 problems.append(f"{path}: cannot be read ({error.strerror or error})")
-        where = f"{len(rows)} MCAP file(s) in {located.root}"
+        where = f"{len(located.mcaps)} MCAP file(s) in {located.root}"
     lines = [f"{len(rows)} episodes ({where})"]
     for row in sorted(rows, key=lambda r: r["episode_id"]):
         lines += _lines(row)

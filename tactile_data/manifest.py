@@ -1,10 +1,15 @@
 """Per-episode manifests of a convert output: ``OUT/.tactile-data/<episode_id>.json``.
 
 Written last for each episode, a manifest records what the episode was converted from (input
-hash, converter version, options, formats), its ``episodes.parquet`` row, and every output file
-with its size and SHA-256 (``outputs``: path relative to OUT -> ``{"size", "sha256"}``). Resume,
-the episodes table and ``validate`` all read them. A manifest that cannot be read is treated as
-absent: its episode is converted again, never deleted.
+hash, converter version, options, formats, and ``origin``: its source, the trial folder or
+tabular file it was read from and the id prefix it was given), its ``episodes.parquet`` row, and
+every output file with its size and SHA-256 (``outputs``: path relative to OUT -> ``{"size",
+"sha256"}``). Resume, the episodes table and ``validate`` all read them. A manifest that cannot
+be read is treated as absent: its episode is converted again, never deleted.
+
+An episode is its id *and* its origin: convert never replaces an episode by one of the same id
+from another origin unless told to (``--overwrite``). Manifests written before origins were
+recorded hold none; their episode is taken to come from wherever the same id comes from now.
 """
 
 from __future__ import annotations
@@ -16,16 +21,22 @@ from pathlib import Path
 from typing import Any
 
 from tactile_data.atomic import atomic_path
+from tactile_data.errors import FileError
+from tactile_data.files import open_regular
+from tactile_data.jsonfile import load_json_file
 
 __all__ = [
     "STATE_DIR",
     "file_record",
     "file_sha256",
+    "is_convert_output",
     "manifest_path",
+    "origin",
     "output_problems",
     "output_records",
     "read_manifest",
     "read_manifests",
+    "recorded_origin",
     "write_manifest",
 ]
 
@@ -39,20 +50,48 @@ def manifest_path(out: Path, episode_id: str) -> Path:
     return out / STATE_DIR / f"{episode_id}.json"
 
 
+def is_convert_output(folder: Path) -> bool:
+    """Whether a folder is a convert output: it holds our state folder, or both ``episodes/`` and
+    ``dataset/`` (one whose state was removed)."""
+    return (folder / STATE_DIR).is_dir() or ((folder / "episodes").is_dir() and (folder / "dataset").is_dir())
+
+
+def origin(source: str, path: Path, prefix: str = "") -> dict[str, str]:
+    """Where an episode comes from, as its manifest records it: the source, the trial folder or
+    tabular file (absolute, links resolved) and the ``--prefix`` its id was given."""
+    return {"source": source, "path": str(path.resolve()), "prefix": prefix}
+
+
+def recorded_origin(manifest: dict[str, Any]) -> dict[str, str] | None:
+    """The origin a manifest records; ``None`` for one written before origins were recorded (or
+    whose origin is malformed)."""
+    recorded = manifest.get("origin")
+    if isinstance(recorded, dict) and all(isinstance(recorded.get(k), str) for k in ("source", "path")):
+        prefix = recorded.get("prefix", "")  # none: written before prefixes were recorded
+        if isinstance(prefix, str):
+            return {"source": recorded["source"], "path": recorded["path"], "prefix": prefix}
+    return None
+
+
 def file_sha256(path: Path) -> str:
-    """Returns the SHA-256 of a file, read in chunks."""
+    """Returns the SHA-256 of a regular file, read in chunks.
+
+    Raises:
+        OSError: It cannot be read (:class:`~tactile_data.files.NotRegularFile`: a FIFO).
+    """
     digest = hashlib.sha256()
-    with path.open("rb") as f:
+    with open_regular(path) as f:
         while chunk := f.read(HASH_CHUNK):
             digest.update(chunk)
     return digest.hexdigest()
 
 
 def _load(path: Path) -> dict[str, Any] | None:
-    """A manifest file's content, or ``None`` when it is unreadable, empty, or malformed."""
+    """A manifest file's content, or ``None`` when it is unreadable, empty, or malformed (never
+    waiting on a FIFO, nor raising on a deep or huge one)."""
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        manifest = load_json_file(path)
+    except (OSError, FileError):  # absent, a FIFO, too large or deep, not JSON: convert it again
         return None
     if not isinstance(manifest, dict) or any(not isinstance(manifest.get(k), t) for k, t in REQUIRED.items()):
         return None

@@ -28,8 +28,8 @@ from tactile_data.episode import PHASES, Note
 from tactile_data.stamps import MAX_JUMP_NS, jump_outliers
 from tactile_data.units import STANDARD_GRAVITY
 
-__all__ = ["SETTLE_S", "FrameChange", "Signals", "check_manual", "clean_signals", "closed_at", "resolve_phases",
-           "segment_phases"]
+__all__ = ["SETTLE_S", "FrameChange", "Signals", "check_manual", "clean_signals", "closed_at", "merge_phases",
+           "needs_segmentation", "resolve_phases", "segment_phases"]
 
 Series = tuple[np.ndarray, np.ndarray]
 Bounds = tuple[int, int]
@@ -409,7 +409,7 @@ def _room(run: tuple[str, ...], manual: Mapping[str, Bounds], start_ns: int, end
 
 def _fill(run: tuple[str, ...], room: Bounds, auto: Mapping[str, Bounds]) -> tuple[dict[str, Bounds], list[Note]]:
     """Phases ``run`` filling ``room``, split at the automatic onsets clamped into it."""
-    if len(run) > 1 and not auto:
+    if any(phase not in auto for phase in run[1:]):
         return {}, [Note(f"phases: {' and '.join(run)} not filled: no automatic phases to split them", "warning")]
     notes: list[Note] = []
     bounds = [room[0]]
@@ -421,6 +421,26 @@ def _fill(run: tuple[str, ...], room: Bounds, auto: Mapping[str, Bounds]) -> tup
         bounds.append(onset)
     bounds.append(room[1])
     return {p: (bounds[i], bounds[i + 1]) for i, p in enumerate(run)}, notes
+
+
+def needs_segmentation(manual: Mapping[str, Bounds]) -> bool:
+    """Whether filling the phases missing from ``manual`` takes automatic onsets: a run of two or
+    three missing phases (none given, or only the first or the last)."""
+    return any(len(run) > 1 for run in _gaps(manual))
+
+
+def merge_phases(manual: Mapping[str, Bounds], start_ns: int, end_ns: int, auto: Mapping[str, Bounds],
+                 notes: list[Note] | None = None) -> tuple[dict[str, Bounds], str | None, list[Note]]:
+    """:func:`resolve_phases` with the automatic phases given (``auto``, found with ``notes``)
+    instead of segmented: the recording is [start_ns, end_ns]; ``auto`` is used only where
+    :func:`needs_segmentation`.
+
+    Raises:
+        ValueError: The manual phases are invalid (see :func:`check_manual`).
+    """
+    manual = _as_bounds(manual)
+    check_manual(manual, start_ns, end_ns)
+    return _merge(manual, start_ns, end_ns, auto, list(notes or []))
 
 
 def resolve_phases(manual: Mapping[str, Bounds] | None, signals: Signals, max_jump_ns: int = MAX_JUMP_NS
@@ -435,7 +455,7 @@ def resolve_phases(manual: Mapping[str, Bounds] | None, signals: Signals, max_ju
     lift onset leaves an empty grasp at approach.end (and a note says so). Without automatic
     phases, two missing phases are left out. Two manual neighbours stay as given, a gap between
     them included. With no manual phases this is :func:`segment_phases`; segmentation runs only
-    where a split needs it.
+    where a split needs it (:func:`needs_segmentation`).
 
     ``method`` is ``"manual"`` when any phase was given, ``"auto"`` when none was and phases were
     found, ``None`` without phases. ``notes``: the segmentation's, then which phases were filled.
@@ -443,15 +463,24 @@ def resolve_phases(manual: Mapping[str, Bounds] | None, signals: Signals, max_ju
     Raises:
         ValueError: The manual phases are invalid (see :func:`check_manual`).
     """
-    manual = {p: (int(b[0]), int(b[1])) for p, b in (manual or {}).items()}
+    manual = _as_bounds(manual or {})
     check_manual(manual, signals.start_ns, signals.end_ns)
-    gaps = _gaps(manual)
-    auto, notes = segment_phases(signals, max_jump_ns) if any(len(run) > 1 for run in gaps) else ({}, [])
+    auto, notes = segment_phases(signals, max_jump_ns) if needs_segmentation(manual) else ({}, [])
+    return _merge(manual, signals.start_ns, signals.end_ns, auto, notes)
+
+
+def _as_bounds(manual: Mapping[str, Bounds]) -> dict[str, Bounds]:
+    return {p: (int(b[0]), int(b[1])) for p, b in manual.items()}
+
+
+def _merge(manual: dict[str, Bounds], start_ns: int, end_ns: int, auto: Mapping[str, Bounds], notes: list[Note]
+           ) -> tuple[dict[str, Bounds], str | None, list[Note]]:
+    """Checked manual phases with the missing ones filled from ``auto`` (see :func:`resolve_phases`)."""
     if not manual:
-        return auto, "auto" if auto else None, notes
+        return dict(auto), "auto" if auto else None, notes
     phases = dict(manual)
-    for run in gaps:
-        filled, lines = _fill(run, _room(run, manual, signals.start_ns, signals.end_ns), auto)
+    for run in _gaps(manual):
+        filled, lines = _fill(run, _room(run, manual, start_ns, end_ns), auto)
         phases.update(filled)
         notes += lines
     if automatic := [p for p in PHASES if p in phases and p not in manual]:

@@ -6,7 +6,6 @@ Every file is checked even when another one cannot be read; bad file contents ne
 
 from __future__ import annotations
 
-import json
 import os
 import zlib
 from collections import defaultdict
@@ -18,17 +17,26 @@ from typing import Any, BinaryIO
 import numpy as np
 import pyarrow as pa
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, McapRecord, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
 
-from tactile_data.episode import LABELS, PHASES
+from tactile_data.episode import PHASES
 from tactile_data.errors import EpisodeFileError
+from tactile_data.files import FileTooLarge, read_regular_bytes
 from tactile_data.formats.dataset_card import CARD_FILE, card_text
-from tactile_data.formats.episode_record import FIELDS
-from tactile_data.formats.mcap_episode import METADATA_NAME, mcap_errors, mcap_size
+from tactile_data.formats.episode_record import FIELDS, FieldError, decode_fields, field_problems, load_json
+from tactile_data.formats.mcap_episode import (
+    EPISODE_TOPICS,
+    METADATA_NAME,
+    mcap_errors,
+    mcap_size,
+    open_episode_file,
+    topic_type,
+)
+from tactile_data.formats.mcap_records import McapFile
 from tactile_data.formats.parquet_dataset import EPISODES_FILE, STREAMS_FILE, read_episode_rows, read_parquet
-from tactile_data.formats.tables import table_schema
+from tactile_data.formats.tables import table_problems, table_schema
 from tactile_data.locate import Located
 from tactile_data.manifest import STATE_DIR, output_problems, read_manifests
+from tactile_data.phases import Signals
 from tactile_data.ros.messages import ns_of
 from tactile_data.ros.typestore import msgdef, typestore
 from tactile_data.streams import (
@@ -38,14 +46,13 @@ from tactile_data.streams import (
     TAXELS,
     find_kind,
     is_frame_stream,
-    stream_of_topic,
+    kind_of,
     table_of_stream,
-    view_of_topic,
 )
 
 PAD_IMAGE = TAXELS.views[0]
 
-__all__ = ["convert_output", "validate", "validate_dataset", "validate_mcap", "validate_outputs"]
+__all__ = ["validate", "validate_dataset", "validate_mcap", "validate_outputs"]
 
 FOOTER_TAIL = 4 + 8  # the footer's summary CRC field and the closing magic
 FOOTER_FIELDS = 1 + 8 + 8 + 8  # the footer's opcode, length and offsets: what its CRC covers without a summary
@@ -55,7 +62,9 @@ def validate(located: Located) -> list[str]:
     """Returns every problem found under a located PATH: its MCAP files, its dataset, and, for a
     convert output, its files against their manifests. Files are named relative to the output
     (or to PATH)."""
-    out = convert_output(located)
+    out = located.output
+    if out is not None and (out == located.root.parent or not (out / STATE_DIR).is_dir()):
+        out = None  # PATH names episode files in it (checked alone), or it has no manifests to check against
     base = out or located.root
     problems = [p for path in located.mcaps for p in validate_mcap(path, _relative(path, base))]
     if located.dataset is not None:
@@ -63,13 +72,6 @@ def validate(located: Located) -> list[str]:
     if out is not None:
         problems += validate_outputs(out)
     return problems
-
-
-def convert_output(located: Located) -> Path | None:
-    """Returns the convert output (the folder holding ``.tactile-data/``) that a located PATH is
-    or whose dataset it names; ``None`` otherwise."""
-    candidates = [located.root, *([located.dataset.parent] if located.dataset is not None else [])]
-    return next((c for c in candidates if (c / STATE_DIR).is_dir()), None)
 
 
 def _relative(path: Path, base: Path) -> str:
@@ -80,15 +82,24 @@ def _unreadable(where: str, error: OSError) -> str:
     return f"{where}: cannot be read ({error.strerror or error})"
 
 
-def _phase_problems(where: str, phases: dict[str, list[int]]) -> list[str]:
+def _phase_problems(where: str, phases: dict[str, list[int]], *, span: tuple[int, int] | None = None,
+                    method: str | None = None) -> list[str]:
+    """Unknown, reversed or overlapping phases; with the recording's ``span`` (:func:`_recording`),
+    phases outside it; with ``method`` ``"auto"``, gaps between them (the segmentation
+    leaves none; manual phases keep the gaps their annotator left)."""
     problems = [f"{where}: unknown phase {name!r}" for name in sorted(set(phases) - set(PHASES))]
-    bounds = [phases[p] for p in PHASES if p in phases]
-    for start, end in bounds:
+    bounds = [(p, phases[p]) for p in PHASES if p in phases]
+    for phase, (start, end) in bounds:
         if start > end:
             problems.append(f"{where}: a phase ends before it starts ({start} > {end})")
-    for (_, end), (start, _) in zip(bounds, bounds[1:]):
+        if span is not None and (start < span[0] or end > span[1]):
+            problems.append(f"{where}: {phase} [{start}, {end}] lies outside the recording [{span[0]}, {span[1]}]")
+    for (first, (_, end)), (second, (start, _)) in zip(bounds, bounds[1:]):
         if start < end:
             problems.append(f"{where}: phases overlap ({end} > {start})")
+        elif start > end and method == "auto":
+            problems.append(f"{where}: a gap of {start - end} ns between {first} and {second} (automatic phases "
+                            "are contiguous)")
     return problems
 
 
@@ -103,6 +114,7 @@ class _MessageChecks:
         self.last: dict[str, int] = defaultdict(lambda: -1)
         self.last_in_file = -1
         self.bad: dict[str, int] = defaultdict(int)
+        self.samples: tuple[int, int] | None = None  # the first and last sample time (the recording)
 
     def add(self, schema: Schema | None, channel: Channel | None, message: Message) -> None:
         if channel is None or schema is None:
@@ -110,7 +122,7 @@ class _MessageChecks:
                      else f"{channel.topic}: no schema"] += 1
             return
         try:
-            msg = self.store.deserialize_cdr(message.data, schema.name)
+            msg: Any = self.store.deserialize_cdr(message.data, schema.name)
         except Exception:  # noqa: BLE001 - any decoding failure is a finding
             self.bad[f"{channel.topic}: does not deserialise as {schema.name}"] += 1
             return
@@ -123,11 +135,25 @@ class _MessageChecks:
             self.bad[f"{channel.topic}: messages out of time order with the file's other topics"] += 1
         self.last[channel.topic] = message.log_time
         self.last_in_file = max(self.last_in_file, message.log_time)
+        if channel.topic not in EPISODE_TOPICS:
+            first, last = self.samples or (message.log_time, message.log_time)
+            self.samples = min(first, message.log_time), max(last, message.log_time)
         if schema.name == PAD_IMAGE.type and PAD_IMAGE.matches(channel.topic) and not _is_pad_image(msg):
             self.bad[f"{channel.topic}: not a 32FC1 little-endian image whose data fills height x step"] += 1
+        if schema.name == EPISODE_INFO.type and (problem := _meta_json_problem(msg.meta_json)):
+            self.bad[f"{channel.topic}: meta_json {problem}"] += 1
 
     def problems(self, name: str) -> list[str]:
         return [f"{name}: {what} ({count} messages)" for what, count in self.bad.items()]
+
+
+def _meta_json_problem(text: str) -> str | None:
+    """What is wrong with an ``EpisodeInfo``'s ``meta_json`` (``None``: a JSON object)."""
+    try:
+        value = load_json(text, "meta_json")
+    except ValueError as error:
+        return str(error).removeprefix("field meta_json ")
+    return None if isinstance(value, dict) else "is not a JSON object"
 
 
 def _is_pad_image(msg: Any) -> bool:
@@ -157,8 +183,6 @@ class _McapScan:
             self.unchecked_chunks += record.uncompressed_crc == 0
             self.overlapping_chunks += record.message_start_time < self.chunks_end
             self.chunks_end = max(self.chunks_end, record.message_end_time)
-            for inner in breakup_chunk(record, validate_crc=True):
-                self.add(inner)
         elif isinstance(record, Message):
             channel = self.channels.get(record.channel_id)
             self.messages.add(self.schemas.get(channel.schema_id) if channel else None, channel, record)
@@ -179,9 +203,10 @@ class _McapScan:
 
 
 def _scan_mcap(f: BinaryIO) -> _McapScan:
-    """Reads every record, checking the chunk and data-section CRCs as it goes."""
+    """Reads every record within the bounds, checking the chunk and data-section CRCs as it goes."""
     scan = _McapScan()
-    for record in StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=mcap_size(f)).records:
+    mcap_size(f)
+    for record in McapFile(f).records():
         scan.add(record)
     return scan
 
@@ -215,7 +240,7 @@ def validate_mcap(path: Path, name: str | None = None) -> list[str]:
     """
     name = name or path.name
     try:
-        with open(path, "rb") as f, mcap_errors(path):
+        with open_episode_file(path) as f, mcap_errors(path):
             scan = _scan_mcap(f)
             problems = _crc_problems(name, f, scan)
     except EpisodeFileError as error:
@@ -233,7 +258,7 @@ def validate_mcap(path: Path, name: str | None = None) -> list[str]:
     problems += scan.messages.problems(name)
     if not scan.metadata:
         return [*problems, f"{name}: no {METADATA_NAME} metadata record"]
-    return problems + _metadata_problems(name, path.stem, scan.metadata[0])
+    return problems + _metadata_problems(name, path.stem, scan.metadata[0], scan.messages.samples)
 
 
 def _schema_definition_problems(name: str, scan: _McapScan) -> list[str]:
@@ -249,70 +274,60 @@ def _schema_definition_problems(name: str, scan: _McapScan) -> list[str]:
     for channel in scan.channels.values():
         if channel.message_encoding != "cdr":
             problems.append(f"{name}: {channel.topic} is {channel.message_encoding!r}, not cdr")
-        expected = _topic_type(channel.topic)
+        expected = topic_type(channel.topic)
         carried = scan.schemas.get(channel.schema_id)
         if expected is not None and carried is not None and carried.name != expected:
             problems.append(f"{name}: {channel.topic} carries {carried.name}, not {expected}")
     return problems
 
 
-def _topic_type(topic: str) -> str | None:
-    """The message type that the stream kinds give a topic (``None``: a topic of no kind)."""
-    if topic == EPISODE_INFO.name:
-        return EPISODE_INFO.type
-    for kind in KINDS:
-        stream = stream_of_topic(topic) if kind.frames else kind.name
-        if stream is not None and kind.matches(stream):
-            for t in kind.topics_of(stream):
-                if t.name == topic:
-                    return t.type
-            if view := view_of_topic(kind, topic):
-                return view.type
-    return None
-
-
-def _metadata_problems(name: str, stem: str, fields: dict[str, str]) -> list[str]:
+def _metadata_problems(name: str, stem: str, fields: dict[str, str], samples: tuple[int, int] | None) -> list[str]:
+    """The metadata record's fields as its readers check them (every one, not the first), the
+    episode id against the file name, and the phases against each other and the recording
+    (``samples``: its first and last sample time)."""
     missing = [f for f in (*FIELDS, "prototype", "content_hash") if f not in fields]
     if missing:
         return [f"{name}: metadata record lacks {', '.join(missing)}"]
-    try:
-        values = {k: json.loads(v) for k, v in fields.items()}
-    except ValueError:
-        return [f"{name}: metadata record is not JSON"]
-    phases = values["phases"]
-    if not isinstance(phases, dict) or not all(_is_bounds(b) for b in phases.values()):
-        return [f"{name}: metadata phases are not {{phase: [start_ns, end_ns]}}"]
-    problems = []
-    if values["label"] not in (None, *LABELS):
-        problems.append(f"{name}: label {values['label']!r} is not stable, unstable or null")
+    values, problems = decode_fields(fields)
+    problems += field_problems(values)
+    if problems:
+        return [f"{name}: metadata record: {problem}" for problem in problems]
     if values["episode_id"] != stem:
         problems.append(f"{name}: episode_id {values['episode_id']!r} does not match the file name")
-    return problems + _phase_problems(name, phases)
+    span = _recording(samples, values["meta"].get("start_time_ns"))
+    return problems + _phase_problems(name, values["phases"], span=span, method=values["phases_method"])
 
 
-def _is_bounds(value: object) -> bool:
-    return isinstance(value, list) and len(value) == 2 and all(isinstance(t, int) for t in value)
+def _recording(samples: tuple[int, int] | None, start_time_ns: object) -> tuple[int, int] | None:
+    """The recording's span as convert and annotate segment it (:meth:`Signals.started_at`): its
+    first and last sample, starting at trial.json's ``start_time_ns`` (kept in the episode's
+    meta) when that is earlier."""
+    if samples is None:
+        return None
+    start = start_time_ns if isinstance(start_time_ns, int) and not isinstance(start_time_ns, bool) else None
+    span = Signals(*samples).started_at(start)
+    return span.start_ns, span.end_ns
+
+
+def _start_time_of(meta_json: object) -> object:
+    """The ``start_time_ns`` of an episode row's ``meta_json`` (``None``: none that can be read)."""
+    try:
+        meta = load_json(meta_json, "meta_json")
+    except FieldError:
+        return None
+    return meta.get("start_time_ns") if isinstance(meta, dict) else None
 
 
 # --- Parquet ---------------------------------------------------------------------------------
 
-def _schema_problems(where: str, table: str, actual: pa.Schema) -> list[str]:
-    expected = table_schema(table)
-    problems = []
-    for column in expected:
-        if column.name not in actual.names:
-            problems.append(f"{where}: lacks column {column.name}")
-        elif not actual.field(column.name).type.equals(column.type):
-            problems.append(f"{where}: column {column.name} is {actual.field(column.name).type}, not {column.type}")
-    extra = set(actual.names) - set(expected.names)
-    if extra:
-        problems.append(f"{where}: columns not in schemas/tables/{table}.json: {', '.join(sorted(extra))}")
-    return problems
+def _extra_columns(where: str, table: str, actual: pa.Schema) -> list[str]:
+    extra = set(actual.names) - set(table_schema(table).names)
+    return [f"{where}: columns not in schemas/tables/{table}.json: {', '.join(sorted(extra))}"] if extra else []
 
 
 def _read_table(path: Path, table: str, where: str) -> tuple[pa.Table | None, list[str]]:
-    """Reads a whole table file and checks its layout; the table is ``None`` when it cannot be
-    read or has the wrong layout."""
+    """Reads a whole table file and checks it as its readers do (:func:`table_problems`), and
+    for columns beyond its layout; the table is ``None`` when it cannot be read or has problems."""
     try:
         data = read_parquet(path)
     except EpisodeFileError as error:
@@ -321,18 +336,20 @@ def _read_table(path: Path, table: str, where: str) -> tuple[pa.Table | None, li
         return None, [f"{where}: missing (run convert again)"]
     except OSError as error:
         return None, [_unreadable(where, error)]
-    problems = _schema_problems(where, table, data.schema)
+    data, problems = table_problems(data, table)
+    problems = [f"{where}: {p}" for p in problems] + _extra_columns(where, table, data.schema)
     return (None if problems else data), problems
 
 
 def _episode_row_problems(where: str, rows: list[dict[str, Any]]) -> list[str]:
-    problems = [] if len({r["episode_id"] for r in rows}) == len(rows) else [f"{where}: episode_id is not unique"]
+    """The phases of each row against each other and its recording, as for its MCAP file (ids,
+    labels and types are :func:`table_problems`')."""
+    problems = []
     for row in rows:
-        at = f"{where}: {row['episode_id']}"
-        if row["label"] not in (None, *LABELS):
-            problems.append(f"{at}: label {row['label']!r} is not stable, unstable or null")
         phases = {p: [row[f"{p}_start_ns"], row[f"{p}_end_ns"]] for p in PHASES if row[f"{p}_start_ns"] is not None}
-        problems += _phase_problems(at, phases)
+        samples = None if row["start_ns"] is None or row["end_ns"] is None else (row["start_ns"], row["end_ns"])
+        span = _recording(samples, _start_time_of(row["meta_json"]))
+        problems += _phase_problems(f"{where}: {row['episode_id']}", phases, span=span, method=row["phases_method"])
     return problems
 
 
@@ -361,9 +378,6 @@ def _stream_table_problems(where: str, table: str, episode_id: str, data: pa.Tab
             problems.append(f"{where}: {stream} t_ns is not sorted")
         count = part["t_ns"].nunique() if kind.sample_key else len(part)
         held[episode_id, stream] = _Held(count, int(t.min()) if len(t) else None, int(t.max()) if len(t) else None)
-    sizes = df["image"].map(len, na_action="ignore").to_numpy() if table == "frames" else None
-    if sizes is not None and np.any(sizes != df["height"].to_numpy() * df["width"].to_numpy()):
-        problems.append(f"{where}: image sizes do not match height x width")
     return problems
 
 
@@ -373,13 +387,11 @@ def _streams_problems(where: str, rows: list[dict[str, Any]], ids: set[str] | No
     seen: set[tuple[str, str]] = set()
     for row in rows:
         at = f"{where}: {row['episode_id']} {row['stream']}"
-        kind = find_kind(row["stream"])
+        kind = kind_of(row["stream"])  # a stream name: table_problems checked it
         if (row["episode_id"], row["stream"]) in seen:
             problems.append(f"{at}: listed twice")
         seen.add((row["episode_id"], row["stream"]))
-        if kind is None or kind.table is None:
-            problems.append(f"{at}: not a stream name (tactip_<k>, imu, displacement, joints, taxels)")
-        elif row["kind"] != kind.name:
+        if row["kind"] != kind.name:
             problems.append(f"{at}: kind is {row['kind']!r}, not {kind.name!r}")
         if ids is not None and row["episode_id"] not in ids:
             problems.append(f"{at}: episode {row['episode_id']} is not in {EPISODES_FILE}")
@@ -412,22 +424,27 @@ def _count_problems(where: str, listed: list[dict[str, Any]], held: dict[tuple[s
 
 def _card_problems(root: Path, base: Path, rows: list[dict[str, Any]]) -> list[str]:
     where = _relative(root / CARD_FILE, base)
+    expected = card_text(rows, root).encode()
     try:
-        text = (root / CARD_FILE).read_bytes()
+        text = read_regular_bytes(root / CARD_FILE, len(expected))
     except FileNotFoundError:
         return [f"{where}: missing (the dataset card; run convert again)"]
-    except OSError as error:
+    except FileTooLarge:
+        text = b""
+    except OSError as error:  # NotRegularFile: a FIFO
         return [_unreadable(where, error)]
-    if text != card_text(rows).encode():
+    if text != expected:
         return [f"{where}: differs from the card of this dataset's tables (changed or corrupt; convert writes "
                 "it again)"]
     return []
 
 
 def validate_dataset(root: Path, base: Path | None = None) -> list[str]:
-    """Checks a Parquet dataset: that every file reads whole (page checksums included), every
-    table against its layout, keys, the streams that ``streams.parquet`` lists against what the
-    stream tables hold (sample counts and time spans, both ways), phases, and the dataset card.
+    """Checks a Parquet dataset: that every file is a regular file and reads whole (page checksums
+    included), every table as its readers check it (:func:`table_problems`: columns and types,
+    ids, labels, JSON fields, pad grids, image sizes) and for columns beyond its layout, keys, the
+    streams that ``streams.parquet`` lists against what the stream tables hold (sample counts and
+    time spans, both ways), phases, and the dataset card.
 
     Args:
         root: The ``dataset/`` folder.

@@ -3,7 +3,8 @@ pseudo-terminals, sending real packets and lines at their real rates, and a vide
 
 Each device keeps the monotonic time at which it sent each sample, so that what the recorder
 stamped can be compared with the truth; an ``event_at`` (monotonic ns) makes it send a spike
-there (the shared event of the alignment benchmark).
+there (the shared event of the alignment benchmark). Each sample carries a code (its index modulo
+:attr:`FakeSerialDevice.PERIOD`), so that what a recording kept can be matched to what was sent.
 """
 
 from __future__ import annotations
@@ -43,15 +44,33 @@ class FakeSerialDevice(threading.Thread):
         self.received = bytearray()
         self._halt = threading.Event()
 
+    PERIOD = 1000  # a sample's code is its index k modulo this
+
     def payload(self, k: int, event: bool) -> bytes:
         raise NotImplementedError
+
+    @staticmethod
+    def codes(samples: pd.DataFrame) -> np.ndarray:
+        """The codes of recorded samples (the device's stream, as read back)."""
+        raise NotImplementedError
+
+    def indices(self, samples: pd.DataFrame, stamps_ns: np.ndarray) -> np.ndarray:
+        """The index k of each recorded sample, from its code and its stamp (monotonic ns): of the
+        samples sent with that code, the one sent nearest that time."""
+        sent = np.asarray(self.sent_ns, np.int64)
+        codes = self.codes(samples)[:, None]
+        candidates = codes + self.PERIOD * np.arange(len(sent) // self.PERIOD + 1)
+        inside = candidates < len(sent)
+        distance = np.where(inside, np.abs(sent[np.where(inside, candidates, 0)] - np.asarray(stamps_ns)[:, None]),
+                            np.iinfo(np.int64).max)
+        return candidates[np.arange(len(candidates)), distance.argmin(axis=1)]
 
     def run(self) -> None:
         start, k, grid = time.monotonic_ns(), 0, 0
         while not self._halt.is_set():
             due = start + round(grid * 1e9 / self.rate_hz)
             event = self.event_at is not None and self.event_index is None and due >= self.event_at
-            if event:  # an extra sample, sent exactly when the event happens
+            if event and self.event_at is not None:  # an extra sample, sent exactly when the event happens
                 due = self.event_at
             data = self.payload(k, event)  # made before it is due: sent on time
             while (left := due - time.monotonic_ns()) > 0 and not self._halt.is_set():
@@ -99,9 +118,10 @@ class FakeSerialDevice(threading.Thread):
 class FakeWitMotion(FakeSerialDevice):
     """A BWT901CL at rest (gravity on z), one update cycle (chip time, acceleration, angular rate,
     angles, magnetometer, quaternion: 66 bytes) per sample; the event is a vertical knock. The
-    cycles are encoded ahead (:data:`AHEAD` of them, then repeated): sending one costs nothing."""
+    cycles are encoded ahead (:data:`AHEAD` of them, then repeated): sending one costs nothing.
+    The yaw is the code: ``angle_z_deg = code / 10 - 50``."""
 
-    AHEAD = 1000
+    AHEAD = FakeSerialDevice.PERIOD
 
     def __init__(self, rate_hz: float, *, event_at: int | None = None) -> None:
         super().__init__(rate_hz, event_at=event_at)
@@ -111,7 +131,8 @@ class FakeWitMotion(FakeSerialDevice):
             "t_ns": time.time_ns() + np.arange(n) * round(1e9 / rate_hz),
             "linear_acceleration_x": rng.normal(0, 0.05, n), "linear_acceleration_y": rng.normal(0, 0.05, n),
             "linear_acceleration_z": np.r_[np.full(n - 1, G), G * EVENT_G], "temperature_c": 24.0,
-            **{f"angular_velocity_{a}": 0.0 for a in "xyz"}, **{f"angle_{a}_deg": 0.0 for a in "xyz"},
+            **{f"angular_velocity_{a}": 0.0 for a in "xyz"}, "angle_x_deg": 0.0, "angle_y_deg": 0.0,
+            "angle_z_deg": np.arange(n) / 10 - 50,
             "magnetic_x": 100.0, "magnetic_y": 0.0, "magnetic_z": -300.0,
             **{f"orientation_{a}": 0.0 for a in "xyz"}, "orientation_w": 1.0,
         })
@@ -122,14 +143,24 @@ class FakeWitMotion(FakeSerialDevice):
     def payload(self, k: int, event: bool) -> bytes:
         return self._cycles[-1] if event else self._cycles[k % self.AHEAD]
 
+    @staticmethod
+    def codes(samples: pd.DataFrame) -> np.ndarray:
+        """The codes of recorded samples (an ``imu`` stream)."""
+        return np.round((samples["angle_z_deg"].to_numpy() + 50) * 10).astype(np.int64)
+
 
 class FakeDisplacement(FakeSerialDevice):
-    """A displacement sensor sending ``<mm>\\n``: the opening closes from 80 to 40 mm; the event
-    is a jump to :data:`EVENT_MM`."""
+    """A displacement sensor sending ``<mm>\\n``: the opening closes from 80 to 40 mm (in steps of a
+    tenth of a mm; the digits after them are the code); the event is a jump to :data:`EVENT_MM`."""
 
     def payload(self, k: int, event: bool) -> bytes:
         mm = EVENT_MM if event else 80.0 - min(k / self.rate_hz, 2.0) * 20.0
-        return f"{mm:.3f}\n".encode()
+        return f"{mm:.1f}{k % self.PERIOD:03d}\n".encode()
+
+    @staticmethod
+    def codes(samples: pd.DataFrame) -> np.ndarray:
+        """The codes of recorded samples (a ``displacement`` stream, in metres)."""
+        return np.round(samples["gripper_opening"].to_numpy() * 1e7).astype(np.int64) % FakeSerialDevice.PERIOD
 
 
 def camera_video(path: Path, frames: int, *, fps: float = 30.0, width: int = 160, height: int = 120,

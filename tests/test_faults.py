@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import errno
+import gc
 import json
 import os
+import select
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 import tactile_data as td
-from tactile_data.convert import convert
+from tactile_data.cli import main
+from tactile_data.convert import InputError, convert
 from tactile_data.locate import locate
 from tactile_data.lock import OutputInUse, output_lock
 from tactile_data.manifest import manifest_path, read_manifest
@@ -124,7 +128,7 @@ def test_a_real_full_disk_fails_cleanly_and_keeps_what_was_there(session, tmp_pa
         before = files_of(out)
         (mount / "filler").write_bytes(b"\0" * (shutil.disk_usage(mount).free - 20_000))
         result = run_cli("convert", str(session / "trial_000"), str(out), "--overwrite", "--quiet")
-        assert result.returncode == 1
+        assert result.returncode == 1, result.stderr
         [line] = [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]
         assert "out of disk space writing" in line and "Traceback" not in result.stderr
         assert files_of(out) == before
@@ -342,9 +346,12 @@ def test_an_output_whose_state_is_not_ours_is_one_line_and_exit_2(raw, tmp_path,
 
 def test_older_outputs_inside_the_session_and_control_characters_in_names(raw, tmp_path):
     assert not convert(raw, raw / "old-out").failed
+    odd = Path(shutil.copytree(raw / "trial_001", raw / "odd"))
+    (odd / "episodes").mkdir(), (odd / "dataset").mkdir()  # looks like a convert output
     (raw / "trial_002").rename(raw / "bad\nname")
     summary = convert(raw, tmp_path / "out")
     assert [r.episode_id for r in summary.results] == ["bad\nname", "trial_000", "trial_001"]
+    assert f"{raw.name}: convert outputs are not trials: odd, old-out (not read)" in summary.notes
     [failed] = summary.failed
     assert failed.error == "'bad\\nname': the name holds control characters (a newline?); rename the folder"
 
@@ -361,3 +368,168 @@ def test_a_glitch_of_several_stamps_in_a_row_is_dropped(raw, tmp_path):
     assert td.open_dataset(tmp_path / "out").episodes["duration_s"].iloc[0] < 10
     report = [str(note) for note in summary.results[0].report]
     assert any("3 " in line and "(repair)" in line for line in report), report
+
+
+# --- one failure stays one failure; OUT is never an input; settings bounded up front -----------
+
+def _parents() -> dict[int, int]:
+    """pid -> parent pid of every live process."""
+    parents = {}
+    for stat_file in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat_file.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":
+            parents[int(stat_file.parent.name)] = int(fields[1])
+    return parents
+
+
+def _has_open_under(pid: int, folder: Path) -> bool:
+    """Whether a process holds a file under ``folder`` open."""
+    try:
+        fds = list(Path(f"/proc/{pid}/fd").iterdir())
+    except OSError:
+        return False
+    for fd in fds:
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith(f"{folder}/"):
+            return True
+    return False
+
+
+def _kill_first_worker(pid: int, folder: Path, killed: list[int], stop: threading.Event) -> None:
+    """Kills, once, the first worker of ``pid``'s forkserver (a grandchild) seen converting: holding
+    a file under ``folder`` open (the forkserver's probe, a grandchild too, opens none)."""
+    folder = folder.resolve()
+    while not stop.is_set() and not killed:
+        parents = _parents()
+        for worker in [p for p, parent in parents.items() if parents.get(parent) == pid]:
+            if _has_open_under(worker, folder):
+                os.kill(worker, signal.SIGKILL)
+                killed.append(worker)
+                break
+        time.sleep(0.01)
+
+
+def test_a_worker_killed_fails_its_trial_alone_and_the_others_start_fresh(raw, tmp_path):
+    out, killed, stop = tmp_path / "out", [], threading.Event()
+    killer = threading.Thread(target=_kill_first_worker, args=(os.getpid(), tmp_path, killed, stop))
+    killer.start()
+    try:
+        summary = convert(raw, out, jobs=2)
+    finally:
+        stop.set()
+        killer.join()
+    assert len(killed) == 1
+    [failed] = summary.failed
+    assert failed.error == f"{failed.episode_id}: its worker process died (killed by SIGKILL); the other trials went on"
+    assert summary.count("converted") == 2  # the third trial had not started: it ran in a fresh worker
+    assert validate(locate(out)) == []
+    assert [r.status for r in convert(raw, out, jobs=2).results].count("converted") == 1
+
+
+def test_sigterm_while_the_forkserver_warms_up_exits_within_a_second(raw, tmp_path):
+    out = tmp_path / "out"
+    process = subprocess.Popen([*CLI, "convert", str(raw), str(out), "--jobs", "2", "--quiet"],
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while not any(parent == process.pid for parent in _parents().values()) and time.monotonic() < deadline:
+        time.sleep(0.01)  # the forkserver is started: it warms up for a second or more
+    time.sleep(0.2)
+    sent = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    assert process.stderr is not None and select.select([process.stderr], [], [], 30)[0]
+    first = process.stderr.readline()
+    said = time.monotonic() - sent
+    _, stderr = process.communicate(timeout=30)
+    assert [first.strip(), *stderr.strip().splitlines()] == ["error: terminated"]
+    assert said < 1.0  # what is prompt: the answer; the interpreter's teardown follows, slower under load
+    assert process.returncode == 143 and time.monotonic() - sent < 3.0
+    deadline = time.monotonic() + 10  # the forkserver ends with it, once its imports are done
+    while _group_alive(process.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _group_alive(process.pid) == []
+
+
+def test_an_interrupted_main_in_a_process_that_goes_on_gives_sigterm_back(raw, tmp_path):
+    """Only the console script, whose process ends next, leaves SIGTERM ignored (and the heap
+    frozen) after an interrupted run: main() called in a process that goes on restores its caller's
+    handler."""
+    out, caught = tmp_path / "out", []
+    frozen = gc.get_freeze_count()
+
+    def terminate_once_started() -> None:
+        deadline = time.monotonic() + 60
+        while not out.exists() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: caught.append(signum))
+    try:
+        sender = threading.Thread(target=terminate_once_started)
+        sender.start()
+        assert main(["convert", str(raw), str(out), "--quiet"]) == 143
+        sender.join()
+        assert caught == []
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)  # the handler runs in this thread, between two bytecodes
+        assert caught == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert gc.get_freeze_count() == frozen
+
+
+def test_a_convert_output_as_src_is_refused_and_nothing_is_made(out, tmp_path):
+    result = run_cli("convert", str(out), str(tmp_path / "out2"), "--quiet")
+    assert result.returncode == 2 and not (tmp_path / "out2").exists()
+    assert result.stderr.splitlines() == [f"error: {out}: a convert output, not a raw session or trial (convert the "
+                                          "raw session it came from)"]
+    shutil.rmtree(out / ".tactile-data")  # episodes/ and dataset/ still say what it is
+    with pytest.raises(InputError, match="a convert output"):
+        convert(out, tmp_path / "out2")
+
+
+def test_a_session_converted_into_itself_reads_only_its_trials(raw, tmp_path):
+    first = convert(raw, raw)
+    assert [r.status for r in first.results] == ["converted"] * 3 and first.notes == []
+    again = convert(raw, raw)
+    assert [r.status for r in again.results] == ["skipped"] * 3 and again.notes == []
+    assert validate(locate(raw)) == []
+    elsewhere = convert(raw, tmp_path / "out")  # still a session, though it holds an output
+    assert [r.episode_id for r in elsewhere.results] == ["trial_000", "trial_001", "trial_002"]
+
+
+@pytest.mark.parametrize("inside", ["trial", "session"])
+def test_an_output_inside_a_trial_is_never_its_input(raw, inside):
+    src = raw / "trial_000" if inside == "trial" else raw
+    out = raw / "trial_000" / "out"
+    assert not convert(src, out).failed
+    again = convert(src, out)
+    assert again.count("skipped") == len(again.results) and not again.failed
+
+
+def test_a_frame_size_beyond_the_maximum_is_refused_up_front(raw, tmp_path):
+    started = time.monotonic()
+    result = run_cli("convert", str(raw), str(tmp_path / "out"), "--size", "20000", "--quiet")
+    assert result.returncode == 2 and not (tmp_path / "out").exists() and time.monotonic() - started < 20
+    assert result.stderr.splitlines() == ["error: --size 20000: the side of the ML-ready frames is 1 to 1024 pixels"]
+    assert "at most 1024" in run_cli("convert", "--help").stdout
+
+
+def test_clean_up_never_reaches_through_a_linked_folder(raw, tmp_path):
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    theirs = elsewhere / ".~td.123.4.tmp"  # another output's, being written
+    theirs.write_text("in flight")
+    out = tmp_path / "out"
+    (out / "dataset" / "imu").mkdir(parents=True)
+    (out / "episodes").symlink_to(elsewhere)
+    ours = out / "dataset" / "imu" / ".~td.9.0.tmp"
+    ours.write_text("left by a killed run")
+    assert not convert(raw / "trial_000", out).failed
+    assert theirs.read_text() == "in flight" and not ours.exists()
+    assert (elsewhere / "trial_000.mcap").is_file()

@@ -17,6 +17,8 @@ from tactile_data.phases import (
     closing,
     lift_onset,
     load_onset,
+    merge_phases,
+    needs_segmentation,
     resolve_phases,
     segment_phases,
 )
@@ -290,6 +292,17 @@ def test_without_automatic_phases_two_missing_phases_are_left_out():
     phases, method, notes = resolve_phases({"approach": (T0, T0 + 2 * S)}, recording(failed=True))
     assert phases == {"approach": (T0, T0 + 2 * S)} and method == "manual"
     assert notes[-1] == Note("phases: grasp and lift not filled: no automatic phases to split them", "warning")
+
+
+def test_given_automatic_phases_fill_as_segmented_ones_do_and_a_missing_onset_leaves_a_gap():
+    """What convert uses to re-apply the manual phases of annotate to a new conversion."""
+    manual = {"lift": (T0 + 4 * S, SPAN[1])}
+    auto, notes = segment_phases(recording())
+    assert needs_segmentation(manual) and not needs_segmentation({"grasp": manual["lift"]})
+    assert merge_phases(manual, *SPAN, auto, notes) == resolve_phases(manual, recording())
+    phases, method, notes = merge_phases(manual, *SPAN, {"approach": auto["approach"]})  # no grasp onset
+    assert phases == manual and method == "manual"
+    assert notes == [Note("phases: approach and grasp not filled: no automatic phases to split them", "warning")]
 
 
 @pytest.mark.parametrize("manual, message", [

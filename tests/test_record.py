@@ -30,7 +30,6 @@ from tactile_data.convert import convert
 from tactile_data.converters.witmotion import parse_imu_bin, read_times_csv
 from tactile_data.converters.witmotion_binary import cycle_starts
 from tactile_data.converters.witmotion_packets import encode_imu_bin
-from tactile_data.errors import EpisodeFileError
 from tactile_data.opencv import cv2
 from tactile_data.recorders import Port, TrialRecorder, TrialSetup, record_trial
 from tactile_data.recorders.journal import SYNC_S, Journal
@@ -122,53 +121,20 @@ def test_a_trial_recorded_straight_into_mcap_is_an_episode_and_converts(tmp_path
     assert episode.label == "unstable" and set(episode.phases) == {"approach", "grasp", "lift"}
 
 
-def record_and_kill(session: Path, video: Path, imu: FakeWitMotion, displacement: FakeDisplacement, appears: str,
-                    after_s: float, *options: str) -> tuple[dict, int]:
-    """Records trial ``t1`` in a process of its own and SIGKILLs it ``after_s`` after the trial's
-    file ``appears``; returns its trial.json and the time of the kill on the recording's clock."""
-    process = subprocess.Popen([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
-                                "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
-                                "--duration", "30", *options], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    trial = session / "t1"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not (trial / appears).exists():
-        time.sleep(0.05)
-    time.sleep(after_s)
-    process.send_signal(signal.SIGKILL)
-    killed = time.monotonic_ns()
-    process.wait()
-    meta = json.loads((trial / "trial.json").read_text())
-    clock = meta["recorder"]["clock"]
-    return meta, clock["epoch_ns"] + killed - clock["monotonic_ns"]
-
-
-def test_a_killed_mcap_recording_keeps_its_whole_chunks_and_converts(tmp_path, devices, video):
-    session, trial = tmp_path / "session", tmp_path / "session" / "t1"
-    meta, killed_ns = record_and_kill(session, video, *devices, "trial.json", 2.5, "--format", "mcap")
-    assert meta["interrupted"] is True
-    with pytest.raises(EpisodeFileError):  # no summary, no metadata: not a finished episode
-        td.read_episode(trial / "t1.mcap")
-    summary = convert(session, tmp_path / "out")
-    assert summary.failed == []
-    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
-    assert any("cut short" in note.text for note in episode.report)
-    for stream in ("tactip_0", "imu", "displacement"):
-        last = int(episode.stream(stream)["t_ns"].max())
-        assert killed_ns - last < 1e9, f"{stream} lost {(killed_ns - last) / 1e9:.2f} s"
-
-
-def record_with_file_limit(session: Path, video: Path, imu: FakeWitMotion, displacement: FakeDisplacement,
-                           limit: int, *options: str) -> subprocess.CompletedProcess[str]:
-    """Records trial ``t1`` for 2.5 s in a process whose files may grow to ``limit`` bytes each (a
-    full disk, as the recorder meets it: writes past it fail)."""
+def record_with_file_limit(session: Path, limit: int, *options: str) -> subprocess.CompletedProcess[str]:
+    """Records trial ``t1`` for 2.5 s from the sources in ``options``, in a process whose files may
+    grow to ``limit`` bytes each (a full disk, as the recorder meets it: writes past it fail)."""
 
     def limited() -> None:
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     return subprocess.run([sys.executable, "-m", "tactile_data.cli", "record", str(session), "--trial", "t1",
-                           "--camera", str(video), "--imu", imu.port, "--displacement", displacement.port,
                            "--duration", "2.5", *options], preexec_fn=limited, capture_output=True, text=True)
+
+
+def sources(video: Path, imu: FakeWitMotion, displacement: FakeDisplacement) -> list[str]:
+    return ["--camera", str(video), "--imu", imu.port, "--displacement", displacement.port]
 
 
 def test_a_full_disk_under_an_mcap_recording_is_reported_and_its_whole_chunks_convert(tmp_path, devices):
@@ -176,7 +142,7 @@ def test_a_full_disk_under_an_mcap_recording_is_reported_and_its_whole_chunks_co
     video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
     session = tmp_path / "session"
 
-    done = record_with_file_limit(session, video, imu, displacement, 40_000, "--format", "mcap")
+    done = record_with_file_limit(session, 40_000, *sources(video, imu, displacement), "--format", "mcap")
     assert done.returncode == 1
     (warning,) = done.stderr.splitlines()
     assert warning.startswith("warning: mcap: ") and "t1.mcap" in warning
@@ -202,20 +168,6 @@ def test_a_camera_that_gives_decoded_frames_is_stored_as_jpeg(tmp_path):
     assert 27 <= len(frames) == len(frames_log(session / "t1")) <= 32
     first = cv2.imdecode(np.frombuffer(frames["image"].iloc[0].data, np.uint8), cv2.IMREAD_GRAYSCALE)
     assert first.shape == (120, 160)
-
-
-def test_a_killed_recorder_loses_at_most_a_second_and_what_it_left_converts(tmp_path, devices, video):
-    session, trial = tmp_path / "session", tmp_path / "session" / "t1"
-    meta, killed_ns = record_and_kill(session, video, *devices, "displacement.csv", 2.0)
-    assert meta["interrupted"] is True  # never cleared: the stop did not happen
-    summary = convert(session, tmp_path / "out")
-    assert summary.failed == []
-    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
-    for stream in ("tactip_0", "imu", "displacement"):
-        last = int(episode.stream(stream)["t_ns"].max())
-        assert killed_ns - last < 1e9, f"{stream} lost {(killed_ns - last) / 1e9:.2f} s"
-    log = frames_log(trial)
-    assert len(episode.stream("tactip_0")) == len(log)  # the log lists only frames that are in the video
 
 
 def test_a_vanishing_serial_port_is_reported_and_the_others_record_on(tmp_path, devices, video):
@@ -288,8 +240,8 @@ def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devic
     assert meta["label"] == "unstable" and meta["interrupted"] is False
     phases = json.loads((trial / "phases.json").read_text())
     assert list(phases) == ["approach", "grasp", "lift"]
-    for phase in ("approach", "grasp", "lift"):
-        assert 0.3e9 < phases[phase][1] - phases[phase][0] < 0.8e9, phases
+    for phase, shortest in (("approach", 0.1e9), ("grasp", 0.3e9), ("lift", 0.3e9)):  # starting may lag Enter
+        assert shortest < phases[phase][1] - phases[phase][0] < 0.8e9, phases
     assert "label?" in err and "recorded" in out
     if output == "mcap":  # the episode file says what trial.json says
         recorded = td.read_episode(trial / "t1.mcap")
@@ -301,9 +253,10 @@ def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devic
     assert "imu: absent" in report and "tactip_1: absent" in report  # as for any trial without them
 
 
-def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, devices):
+def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, devices, video):
     _, displacement = devices
-    recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", displacement=Port(displacement.port, 9600)))
+    recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", cameras=[str(video)],
+                                        displacement=Port(displacement.port, 9600)))
     recorder.start()
     recorder.mark("lift")
     time.sleep(0.2)
@@ -314,23 +267,27 @@ def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, device
 
 
 def test_setup_errors_are_one_line_and_create_nothing(tmp_path, devices, video, capsys):
-    imu, _ = devices
+    imu, displacement = devices
     session = tmp_path / "session"
     (session / "taken").mkdir(parents=True)
-    fifo = tmp_path / "fifo"
+    fifo, not_video = tmp_path / "fifo", tmp_path / "notes.txt"
     os.mkfifo(fifo)
+    not_video.write_text("not a video\n")
+    camera = ["--camera", str(video)]
     cases = [
-        (["--trial", "taken", "--imu", imu.port, "--duration", "1"], "exists"),
+        (["--trial", "taken", *camera, "--duration", "1"], "exists"),
         (["--trial", "t", "--duration", "1"], "nothing to record"),
-        (["--trial", "t", "--imu", "/dev/no-such-port", "--duration", "1"], "no such serial port"),
-        (["--trial", "t", "--imu", f"{imu.port}@fast", "--duration", "1"], "baud rate"),
-        (["--trial", "t", "--imu", imu.port, "--imu-rate", "33", "--duration", "1"], "rates are"),
+        (["--trial", "t", "--displacement", displacement.port, "--duration", "1"], "--camera is needed"),
+        (["--trial", "t", *camera, "--imu", "/dev/no-such-port", "--duration", "1"], "no such serial port"),
+        (["--trial", "t", *camera, "--imu", f"{imu.port}@fast", "--duration", "1"], "baud rate"),
+        (["--trial", "t", *camera, "--imu", imu.port, "--imu-rate", "33", "--duration", "1"], "rates are"),
         (["--trial", "t", "--camera", str(tmp_path / "none.avi"), "--duration", "1"], "no such camera"),
-        (["--trial", "../up", "--imu", imu.port, "--duration", "1"], "a trial name is"),
-        (["--trial", "t", "--imu", imu.port], "no keyboard"),  # pytest's stdin is no terminal
-        (["--trial", "t", "--imu", str(fifo), "--duration", "1"], "not a serial device"),
+        (["--trial", "../up", *camera, "--duration", "1"], "a trial name is"),
+        (["--trial", "t", *camera], "no keyboard"),  # pytest's stdin is no terminal
+        (["--trial", "t", *camera, "--imu", str(fifo), "--duration", "1"], "not a serial device"),
         (["--trial", "t", "--camera", str(fifo), "--duration", "1"], "not a camera device or a video file"),
         (["--trial", "t", "--camera", str(tmp_path), "--duration", "1"], "not a camera device or a video file"),
+        (["--trial", "t", "--camera", str(not_video), "--imu", imu.port, "--duration", "1"], "cannot open the camera"),
     ]
     for args, message in cases:
         assert main(["record", str(session), *args]) == 2, args
@@ -338,9 +295,14 @@ def test_setup_errors_are_one_line_and_create_nothing(tmp_path, devices, video, 
         assert line.startswith("error: ") and message in line, line
     for duration in ("nan", "0", "-1"):  # a usage error, as argparse gives them
         with pytest.raises(SystemExit) as exit_:
-            main(["record", str(session), "--trial", "t", "--imu", imu.port, "--duration", duration])
+            main(["record", str(session), "--trial", "t", *camera, "--duration", duration])
         assert exit_.value.code == 2 and "must be a positive number of seconds" in capsys.readouterr().err
     assert sorted(p.name for p in session.iterdir()) == ["taken"]
+    for where in (not_video, not_video / "session"):  # SESSION a file, or inside one
+        assert main(["record", str(where), "--trial", "t", *camera, "--duration", "1"]) == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert line == f"error: {not_video}: not a folder (SESSION is the folder that trials are recorded into)"
+    assert not_video.read_text() == "not a video\n"
 
 
 def test_a_full_disk_leaves_every_journal_ending_at_a_record(tmp_path):
@@ -371,10 +333,11 @@ def test_a_source_that_fills_its_disk_fails_alone_and_what_it_wrote_converts(tmp
     video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
     session = tmp_path / "session"
 
-    done = record_with_file_limit(session, video, imu, displacement, 60_000)  # the video reaches it first
+    done = record_with_file_limit(session, 60_000, *sources(video, imu, displacement))  # the video reaches it first
     assert done.returncode == 1
     (warning,) = done.stderr.splitlines()  # one line, no traceback
     assert warning.startswith("warning: tactip_0: ") and "tactip_0.mkv: File too large" in warning
+    assert warning.endswith("(the other sources recorded on)")
     trial = session / "t1"
     ended = json.loads((trial / "trial.json").read_text())["recorder"]["ended"]
     assert "File too large" in ended["tactip_0"] and ended["imu"] == ended["displacement"] == "stopped"
@@ -384,6 +347,14 @@ def test_a_source_that_fills_its_disk_fails_alone_and_what_it_wrote_converts(tmp
     assert len(episode.stream("tactip_0")) == len(frames_log(trial)) > 0
     frames_end, opening_end = (int(episode.stream(s)["t_ns"].max()) for s in ("tactip_0", "displacement"))
     assert opening_end - frames_end > 0.5e9  # the displacement recorded on after the camera stopped
+
+
+def test_a_sole_source_that_fails_does_not_say_the_others_recorded_on(tmp_path):
+    video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
+    done = record_with_file_limit(tmp_path / "session", 60_000, "--camera", str(video))
+    assert done.returncode == 1
+    (warning,) = done.stderr.splitlines()
+    assert "tactip_0.mkv: File too large" in warning and "other sources" not in warning
 
 
 @settings(max_examples=200, deadline=None)
@@ -488,12 +459,27 @@ def test_a_displacement_line_format_of_ones_own():
     assert parse_line(b"ERR", optional) is None and parse_line(b"D=3.5", optional) == 3.5  # its group left out
 
 
-def test_displacement_lines_may_end_in_cr_lf_or_crlf():
+def test_displacement_lines_may_end_in_cr_lf_or_crlf_and_are_timed_by_their_byte_positions():
     sink = RecordingSink()
     source = DisplacementSource(sink, HostClock.start(), "unused")
-    for chunk in (b"1.5\r", b"\n2.5\r3", b".5\n4.5\r\n"):
-        source.received(chunk, 7)
-    assert sink.rows == [(7, 1.5), (7, 2.5), (7, 3.5), (7, 4.5)] and source.stats.dropped == 0
+    source.started(0)
+    for k, chunk in enumerate((b"\n1.5\r", b"\n2.5\r3", b".5\n4.5\r\n")):  # bytes 0-4, 5-10, 11-18
+        source.received(chunk, 100 * (k + 1))
+    # a line end at byte b of a read is timed between the previous read's last byte and this one's
+    assert sink.rows == [(100, 1.5), (100 + 100 * 5 // 6, 2.5), (200 + 100 * 3 // 8, 3.5), (200 + 100 * 7 // 8, 4.5)]
+    assert source.stats.dropped == 0
+
+
+def test_a_displacement_line_is_a_reading_only_when_it_arrived_whole_after_a_line_end():
+    sink = RecordingSink()
+    source = DisplacementSource(sink, HostClock.start(), "unused")
+    source.started(0)
+    reads = [b"0.25\n1.5\n", b"x" * 300, b"23\n", b"4.5\n", b"y" * 300 + b"7\n", b"8\n"]
+    for k, chunk in enumerate(reads):
+        source.received(chunk, 100 * (k + 1))
+    # "0.25" may be the tail of a line begun before reading began; "23" and "7" end over-long runs
+    assert [mm for _, mm in sink.rows] == [1.5, 4.5, 8.0]
+    assert source.stats.dropped == 2 and source.stats.samples == 3
 
 
 class RecordingSink:

@@ -3,16 +3,27 @@
 from __future__ import annotations
 
 import dataclasses
+import heapq
+import json
 import shutil
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pytest
 
+import tactile_data as td
+from conftest import T0
+from tactile_data.convert import convert
 from tactile_data.episode import Episode
 from tactile_data.formats.episode_writer import write_episode
+from tactile_data.formats.mcap_episode import McapEpisodeWriter
 from tactile_data.formats.parquet_dataset import write_episodes_table
 from tactile_data.locate import locate
 from tactile_data.manifest import STATE_DIR, output_records, read_manifest, write_manifest
+from tactile_data.opencv import cv2
+from tactile_data.ros.messages import frame_message
+from tactile_data.streams import DISPLACEMENT
 from tactile_data.validate import validate, validate_dataset
 
 IDS = ("trial_042", "trial_043")
@@ -164,3 +175,48 @@ def test_a_streams_table_that_disagrees_with_the_stream_tables_is_reported(out):
     assert "imu/trial_043.parquet: holds 50 imu samples of trial_043, which streams.parquet does not list" in problems
     assert "dataset/streams.parquet: the streams of trial_043 differ from its manifest (run convert again)" in (
         validate(locate(out)))
+
+
+LEAD_NS = 20_000_000  # a recording's trial.json start_time_ns comes this long before its first sample
+
+
+def recorded_trial(session: Path) -> Path:
+    """A trial as ``record --format mcap`` leaves it: trial.json, whose ``start_time_ns`` comes
+    :data:`LEAD_NS` before the first sample, and ``t1.mcap`` holding 1.5 s of tactip_0 frames
+    (30 fps) and of the displacement (100 Hz), the gripper closing from 80 to 40 mm."""
+    trial = session / "t1"
+    trial.mkdir(parents=True)
+    (trial / "trial.json").write_text(json.dumps({"start_time_ns": T0, "interrupted": False}))
+    first = T0 + LEAD_NS
+    opening = pd.DataFrame({"t_ns": first + np.arange(150, dtype=np.int64) * 10_000_000,
+                            "gripper_opening": np.interp(np.arange(150), [0, 50, 80, 150], [0.08, 0.08, 0.04, 0.04])})
+    image = cv2.imencode(".jpg", np.full((36, 64), 128, np.uint8))[1].tobytes()
+    frames = [frame_message("tactip_0", first + i * 33_333_333, image, i) for i in range(45)]
+    with McapEpisodeWriter(trial / "t1.mcap") as writer:
+        writer.write_all(heapq.merge(frames, DISPLACEMENT.to_messages("displacement", opening, "displacement"),
+                                     key=lambda m: m.t_ns))
+        writer.finish(Episode("t1", "exo"))
+    return trial
+
+
+def test_a_recorded_trial_whose_start_precedes_its_first_sample_converts_and_validates_clean(tmp_path):
+    recorded_trial(tmp_path / "session")
+    assert convert(tmp_path / "session", tmp_path / "out").failed == []
+    episode = td.read_episode(tmp_path / "out" / "episodes" / "t1.mcap")
+    assert episode.time_range[0] == T0 + LEAD_NS
+    assert episode.phases_method == "auto" and episode.phases["approach"][0] == T0  # the recording starts there
+    assert validate(locate(tmp_path / "out")) == []
+
+
+@pytest.mark.parametrize("start_time_ns", [T0 - LEAD_NS, None])
+def test_phases_are_checked_against_the_recording_in_both_halves_by_one_rule(tmp_path, episode, start_time_ns):
+    """The recording starts at its first sample, or at trial.json's start_time_ns when that is
+    earlier: an approach from there is inside it, in the MCAP file and in episodes.parquet alike."""
+    meta = {**episode.meta, **({} if start_time_ns is None else {"start_time_ns": start_time_ns})}
+    phases = {**episode.phases, "approach": (T0 - LEAD_NS, episode.phases["approach"][1])}
+    out = write_output(tmp_path / "out", [dataclasses.replace(episode, meta=meta, phases=phases)])
+    outside = (f"approach [{T0 - LEAD_NS}, {phases['approach'][1]}] lies outside the recording "
+               f"[{T0}, {episode.time_range[1]}]")
+    expected = [] if start_time_ns is not None else [f"episodes/trial_042.mcap: {outside}",
+                                                     f"dataset/episodes.parquet: trial_042: {outside}"]
+    assert validate(locate(out)) == expected

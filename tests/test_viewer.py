@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import collections
+import os
 import shutil
+import socket
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pandas as pd
@@ -15,8 +20,11 @@ from tactile_data.cli import main
 from tactile_data.features import pad_moments
 from tactile_data.synth.barrett import synth_barrett_session
 from tactile_data.synth.exo import synth_exo_session
-from tactile_data.viewer import save
+from tactile_data.viewer import save, show
+from tactile_data.viewer.record import TAXEL_SCALE
 from torchtools import converted
+
+EXPANDED, COLLAPSED = 3, 2  # rerun.blueprint.components.PanelState
 
 
 def contents(path, store) -> tuple[collections.Counter, set[str], dict[str, dict]]:
@@ -31,6 +39,30 @@ def contents(path, store) -> tuple[collections.Counter, set[str], dict[str, dict
             rows[chunk.entity_path] += chunk.num_rows
         columns.setdefault(chunk.entity_path, {}).update(batch)
     return rows, static, columns
+
+
+def layout(path) -> tuple[list[str], dict[str, int]]:
+    """The view origins of an .rrd's (first) blueprint, and its panels' states."""
+    origins, panels = [], {}
+    for chunk in RrdReader(path).stream(store=RrdReader(path).blueprints()[0]):
+        batch = chunk.to_record_batch().to_pydict()
+        origins += [origin for [origin] in batch.get("ViewBlueprint:space_origin", [])]
+        panels.update({chunk.entity_path: state for [state] in batch.get("PanelBlueprint:state", [])})
+    return origins, panels
+
+
+def assert_every_series_has_a_view_and_its_own_colours(path, store) -> set[str]:
+    """Every entity with scalars lies under some view's origin, each of its lines in a colour of
+    its own; returns the series entities."""
+    _, _, columns = contents(path, store)
+    origins, _ = layout(path)
+    series = {entity for entity, batch in columns.items() if "Scalars:scalars" in batch}
+    for entity in series:
+        assert any(entity == o or entity.startswith(o.rstrip("/") + "/") for o in origins), entity
+        [colours] = columns[entity]["SeriesLines:colors"]
+        [names] = columns[entity]["SeriesLines:names"]
+        assert len(set(colours)) == len(colours) == len(names), entity
+    return series
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +117,8 @@ def test_barrett_pads_are_heat_maps_of_their_grid_and_strains_are_series(tmp_pat
     texts = [t for chunk in RrdReader(out).stream(store=store) if chunk.entity_path == "/episode"
              for [t] in chunk.to_record_batch().to_pydict().get("TextLog:text", [])]
     assert "hand closed: the moment features are taken here" in texts
+    series = assert_every_series_has_a_view_and_its_own_colours(out, store)
+    assert {e for e in series if e.startswith("/joints/position_rad/")}
 
 
 def test_a_dataset_shows_its_ml_ready_frames(exo, tmp_path):
@@ -129,7 +163,8 @@ def test_an_unreadable_episode_is_skipped_with_a_warning_and_exit_1(exo, tmp_pat
     assert main(["view", str(copy), "--save", str(out), "--quiet"]) == 1
     captured = capsys.readouterr()
     folder, damage = captured.err.splitlines()
-    assert folder.startswith(f"warning: {copy / 'episodes' / 'folder.mcap'}: cannot be read")
+    assert folder == f"warning: {copy / 'episodes' / 'folder.mcap'}: not a regular file (a folder); only regular " \
+                     "files are read (skipped)"
     assert damage.startswith(f"warning: {damaged}: ") and damage.endswith("(skipped)")
     assert "2 unreadable, skipped" in captured.out
     assert [r.recording_id for r in RrdReader(out).recordings()] == ["trial_001"]
@@ -153,3 +188,87 @@ def test_a_pad_that_changes_its_grid_is_drawn_in_each_and_names_stay_one_entity(
                for [f] in chunk.to_record_batch().to_pydict().get("DepthImage:format", [])]
     assert [(f["height"], f["width"]) for f in formats] == [(2, 3), (3, 2)]  # each sample in its own grid
     assert "/moments/palm\\ pad" not in rows and rows["/moments/f1"] == 2  # moments only of one grid
+
+
+def test_every_imu_series_has_a_view_and_the_episode_list_is_open(exo, tmp_path):
+    out = tmp_path / "one.rrd"
+    assert main(["view", str(exo), "--save", str(out), "--episodes", "trial_000", "--quiet"]) == 0
+    (store,) = RrdReader(out).recordings()
+    series = assert_every_series_has_a_view_and_its_own_colours(out, store)
+    assert {"/imu/angle_deg", "/imu/magnetic_counts", "/imu/temperature_c", "/imu/quaternion"} <= series
+    _, panels = layout(out)
+    assert panels["/blueprint_panel"] == EXPANDED and panels["/selection_panel"] == COLLAPSED  # the recordings
+
+
+def test_pads_share_one_scale_with_a_legend(tmp_path):
+    t = 1_700_000_000_000_000_000 + np.arange(3, dtype=np.int64) * 10_000_000
+    def pad(name: str, peak: float) -> pd.DataFrame:
+        return pd.DataFrame({"t_ns": t, "pad": name, "rows": np.int16(2), "cols": np.int16(2),
+                             "values": [np.full(4, peak * i / 2, np.float32) for i in range(3)]})
+    taxels = pd.concat([pad("palm", 1.0), pad("f1_distal", 50.0)]).sort_values("t_ns", kind="stable")
+    out = tmp_path / "pads.rrd"
+    save([td.Episode(episode_id="e", source="robotiq", sources={"taxels": taxels})], out)
+    (store,) = RrdReader(out).recordings()
+    _, static, columns = contents(out, store)
+    ranges = {e: columns[e]["DepthImage:depth_range"] for e in ("/taxels/palm", "/taxels/f1_distal",
+                                                                 f"/{TAXEL_SCALE}/bar")}
+    assert all(r == [[[0.0, 50.0]]] for r in ranges.values()), ranges  # the idle palm is not drawn hot
+    assert columns[f"/{TAXEL_SCALE}/values"]["Points2D:labels"] == [["0", "25", "50"]]
+    assert f"/{TAXEL_SCALE}" in layout(out)[0]
+    assert_every_series_has_a_view_and_its_own_colours(out, store)
+
+
+def view(*args: str, timeout: float = 60) -> tuple[subprocess.CompletedProcess[str], float]:
+    """``tactile-data view ARGS`` in a process of its own, and how long it took."""
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "tactile_data.cli", "view", *args], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "RERUN_ANALYTICS": "off"}, check=False)
+    return done, time.monotonic() - start
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as sock:
+        return sock.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_connect_without_a_viewer_is_one_line_at_once(exo):
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    start = time.monotonic()
+    with pytest.raises(ValueError, match="no Rerun viewer is listening"):
+        show(iter(()), connect=url)
+    assert time.monotonic() - start < 2  # the SDK alone retries for 13 s, logging as it goes
+    done, _ = view(str(exo), "--connect", url, "--quiet")  # Rerun's Rust log lines would go to fd 2
+    assert done.returncode == 2
+    assert done.stderr.splitlines() == [f"error: {exo}: --connect {url}: no Rerun viewer is listening at "
+                                        f"{url.split('/')[2]} (Connection refused; start one with: rerun)"]
+
+
+def test_connect_reaches_a_listening_viewer(exo, capfd):
+    port = free_port()
+    server = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-grpc", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env={**os.environ, "RERUN_ANALYTICS": "off"})
+    try:
+        deadline = time.monotonic() + 30
+        while not listening(port) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        code = main(["view", str(exo), "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "--episodes",
+                     "trial_000", "--quiet"])
+    finally:
+        server.terminate()
+        server.wait(10)
+    captured = capfd.readouterr()
+    assert (code, captured.err, captured.out) == (0, "", "1 episode(s) sent to the viewer\n")
+
+
+def test_save_writes_only_rrd_files(exo, tmp_path, capsys):
+    assert main(["view", str(exo), "--save", str(tmp_path / "x.txt"), "--quiet"]) == 2
+    assert capsys.readouterr().err == (f"error: {tmp_path / 'x.txt'}: not an .rrd name (--save writes a Rerun "
+                                       "recording file, FILE.rrd)\n")
+    assert not list(tmp_path.iterdir())

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import tempfile
@@ -12,6 +13,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import rerun as rr
 
@@ -20,11 +22,14 @@ from tactile_data.atomic import atomic_path
 from tactile_data.episode import Episode
 from tactile_data.errors import EpisodeFileError
 from tactile_data.formats.parquet_dataset import open_dataset
-from tactile_data.locate import locate
+from tactile_data.locate import IdClaims, locate
 from tactile_data.viewer.layout import blueprint
 from tactile_data.viewer.record import application_id, log_episode
 
-__all__ = ["NoEpisode", "Selection", "episodes_at", "recording", "save", "show"]
+__all__ = ["DEFAULT_VIEWER_URL", "NoEpisode", "Selection", "episodes_at", "recording", "save", "show"]
+
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"  # where the SDK's connect_grpc() goes by default
+PROBE_TIMEOUT_S = 1.0
 
 
 class NoEpisode(ValueError):
@@ -63,7 +68,8 @@ def episodes_at(path: Path, selection: Selection = Selection(), *,
     """
     located = locate(path)
     if located.mcaps:
-        reads: Iterator[Callable[[], Episode | None]] = (partial(_chosen_mcap, mcap, selection)
+        claims = IdClaims()  # a copy beside a file would be one more recording of the same id
+        reads: Iterator[Callable[[], Episode | None]] = (partial(_chosen_mcap, mcap, selection, claims)
                                                           for mcap in located.mcaps)
     elif located.dataset is not None:
         dataset = open_dataset(located.dataset)
@@ -93,8 +99,9 @@ def _text(value: object) -> str | None:
     return value if isinstance(value, str) else None
 
 
-def _chosen_mcap(mcap: Path, selection: Selection) -> Episode | None:
+def _chosen_mcap(mcap: Path, selection: Selection, claims: IdClaims) -> Episode | None:
     episode = read_episode(mcap)
+    claims.claim(episode.episode_id, mcap)
     return episode if selection.wants(episode.episode_id, episode.label, episode.object, episode.source) else None
 
 
@@ -156,15 +163,44 @@ def _viewer_on_path() -> None:
         os.environ["PATH"] = f"{beside}{os.pathsep}{os.environ.get('PATH', '')}"
 
 
+def _listening(url: str) -> None:
+    """Checks that something accepts connections at a viewer URL's host and port, within
+    :data:`PROBE_TIMEOUT_S` (the SDK itself retries for seconds before it gives up).
+
+    Raises:
+        ValueError: It is not a URL with a host, or nothing listens there.
+    """
+    parts = urlsplit(url.removeprefix("rerun+"))
+    try:
+        host, port = parts.hostname, parts.port or {"http": 80, "https": 443}.get(parts.scheme)
+    except ValueError:  # a port that is not a number
+        host = port = None
+    if not host or port is None:
+        raise ValueError(f"--connect {url}: not a viewer URL (such as {DEFAULT_VIEWER_URL})")
+    try:
+        socket.create_connection((host, port), timeout=PROBE_TIMEOUT_S).close()
+    except OSError as error:
+        raise ValueError(f"--connect {url}: no Rerun viewer is listening at {host}:{port} "
+                         f"({error.strerror or error}; start one with: rerun)") from None
+
+
 def show(episodes: Iterable[Episode], *, connect: str | None = None,
          on_episode: Callable[[str], None] = lambda _: None) -> int:
     """Streams every episode to a viewer: a spawned one, or the one at ``connect`` (a gRPC URL,
-    ``""`` for the default); returns how many."""
+    ``""`` for the default); returns how many.
+
+    Raises:
+        ValueError: No display to spawn a viewer on, no viewer at ``connect``, or the viewer
+            could not be reached.
+        NoEpisode: No episode was chosen.
+    """
     count = 0
     if connect is None:
         if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise ValueError("no display to open a viewer on (DISPLAY is not set): use --save FILE.rrd or --connect")
         _viewer_on_path()
+    else:
+        _listening(connect or DEFAULT_VIEWER_URL)
     for episode in episodes:
         rec = recording(episode)
         if connect is None:
@@ -174,10 +210,15 @@ def show(episodes: Iterable[Episode], *, connect: str | None = None,
                 raise ValueError(f"cannot start the Rerun viewer: {str(error).strip().splitlines()[0]}") from None
         else:
             try:
-                rec.connect_grpc(connect) if connect else rec.connect_grpc()
+                rec.connect_grpc(connect or DEFAULT_VIEWER_URL)
             except RuntimeError as error:
-                raise ValueError(f"--connect {connect or 'default'}: {str(error).strip().splitlines()[0]}") from None
-        _log(rec, episode)
+                raise ValueError(f"--connect {connect or DEFAULT_VIEWER_URL}: {str(error).strip().splitlines()[0]}"
+                                 ) from None
+        try:
+            _log(rec, episode)
+        except RuntimeError as error:  # the SDK could not deliver (the viewer went away)
+            raise ValueError(f"the viewer did not take {episode.episode_id}: {str(error).strip().splitlines()[0]}"
+                             ) from None
         count += 1
         on_episode(episode.episode_id)
     if not count:

@@ -4,7 +4,7 @@ with ``send_columns``.
 Entity paths start with the stream names of CONTRACT §4: ``/tactip_<k>/image``, ``/imu/...``,
 ``/displacement/...``, ``/joints/position_rad/<joint>`` and ``/joints/effort/<joint>``,
 ``/taxels/<pad>`` (and its moment features, ``/moments/<pad>``), ``/phases``; ``/episode`` is
-the text log. Three time lines: ``time`` (the
+the text log and ``/taxel_scale`` the pads' colour legend. Three time lines: ``time`` (the
 sample time), ``episode_time`` (from the episode's first sample) and ``frame`` (the index of camera
 0's latest frame; only with cameras).
 """
@@ -22,7 +22,7 @@ from tactile_data.episode import Episode
 from tactile_data.features import is_fingertip, moment_names, pad_moments
 from tactile_data.streams import is_frame_stream
 
-__all__ = ["IMU_SERIES", "application_id", "log_episode", "pad_path", "properties"]
+__all__ = ["IMU_SERIES", "TAXEL_SCALE", "application_id", "log_episode", "pad_path", "properties"]
 
 MEDIA_TYPES = {"jpeg": "image/jpeg", "png": "image/png"}
 # IMU series: entity (unit in the name) -> the columns it plots
@@ -36,6 +36,12 @@ IMU_SERIES = {
 QUATERNION = ("orientation_x", "orientation_y", "orientation_z", "orientation_w")
 JOINT_FIELDS = {"position": "position_rad", "effort": "effort"}  # effort: Barrett's strain gauges
 PHASE_COLOURS = {"approach": 0x5B8FF9FF, "grasp": 0xF6BD16FF, "lift": 0x5AD8A6FF, "after": 0x00000000}
+# The lines of a plot, in order: x red, y green, z blue (the axes' usual colours), then a
+# qualitative palette (ColorBrewer Set1) for further lines and for entities plotted together.
+LINE_COLOURS = ((228, 26, 28), (77, 175, 74), (55, 126, 184), (152, 78, 163), (255, 127, 0), (166, 86, 40),
+                (247, 129, 191), (153, 153, 153), (200, 200, 51))
+TAXEL_COLORMAP = rr.components.Colormap.Turbo
+TAXEL_SCALE = "taxel_scale"  # the pads' colour legend: a bar of the colour map with its values
 
 
 def application_id(episode: Episode) -> str:
@@ -61,11 +67,14 @@ class _Clock:
 
 
 def _series(rec: rr.RecordingStream, path: str, clock: _Clock, t_ns: Any, values: np.ndarray,
-            names: tuple[str, ...]) -> None:
-    """A time series of one or more lines (NaN: a gap); nothing for an empty stream."""
+            names: tuple[str, ...], first_colour: int = 0) -> None:
+    """A time series of one or more lines (NaN: a gap), each in its own colour of
+    :data:`LINE_COLOURS` from ``first_colour`` on (entities shown in one plot start apart);
+    nothing for an empty stream."""
     if not len(values):
         return
-    rec.log(path, rr.SeriesLines(names=list(names)), static=True)
+    colours = [LINE_COLOURS[(first_colour + i) % len(LINE_COLOURS)] for i in range(len(names))]
+    rec.log(path, rr.SeriesLines(names=list(names), colors=colours), static=True)
     rec.send_columns(path, indexes=clock.at(t_ns), columns=rr.Scalars.columns(scalars=values.reshape(len(values), -1)))
 
 
@@ -104,31 +113,51 @@ def _imu(rec: rr.RecordingStream, imu: pd.DataFrame, clock: _Clock) -> None:
 
 
 def _joints(rec: rr.RecordingStream, joints: pd.DataFrame, clock: _Clock) -> None:
-    for joint, rows in joints.groupby("joint", sort=False):
+    for index, (joint, rows) in enumerate(joints.groupby("joint", sort=False)):
         for field in JOINT_FIELDS:
             values = rows[field].to_numpy(np.float64)
             if np.isfinite(values).any() and np.nanmax(np.abs(values)) > 0:
-                _series(rec, f"joints/{JOINT_FIELDS[field]}/{joint}", clock, rows["t_ns"], values, (str(joint),))
+                _series(rec, f"joints/{JOINT_FIELDS[field]}/{joint}", clock, rows["t_ns"], values, (str(joint),),
+                        index)
 
 
-def _range(values: pd.Series) -> tuple[float, float]:
-    """One colour scale for a pad's whole episode: 0 to its largest reading (NaN cells ignored)."""
-    finite = np.concatenate([np.asarray(v, np.float64) for v in values])
-    finite = finite[np.isfinite(finite)]
-    return 0.0, float(max(finite.max(initial=0.0), 1e-9))
+def _taxel_range(values: pd.Series) -> tuple[float, float]:
+    """One colour scale for every pad of an episode (one hand), in the sensor's unit: from 0 (or
+    the lowest reading, if negative) to the largest reading; NaN cells ignored."""
+    cells = np.concatenate([np.asarray(v, np.float64) for v in values]) if len(values) else np.zeros(0)
+    cells = cells[np.isfinite(cells)]
+    low = float(min(cells.min(initial=0.0), 0.0))
+    return low, float(max(cells.max(initial=0.0), low + 1e-9))
+
+
+def _taxel_scale(rec: rr.RecordingStream, scale: tuple[float, float]) -> None:
+    """The pads' colour legend: a bar of the colour map over ``scale``, its ends and middle labelled."""
+    low, high = scale
+    width = 64
+    bar = np.tile(np.linspace(low, high, width, dtype=np.float32), (4, 1))
+    rec.log(f"{TAXEL_SCALE}/bar", rr.DepthImage(bar, meter=1.0, colormap=TAXEL_COLORMAP, depth_range=scale),
+            static=True)
+    ticks = [0.0, (width - 1) / 2, width - 1.0]
+    rec.log(f"{TAXEL_SCALE}/values", rr.Points2D([[x, 5.0] for x in ticks], radii=0.5, colors=[(255, 255, 255)],
+                                                 labels=[f"{v:.3g}" for v in np.linspace(low, high, 3)],
+                                                 show_labels=True), static=True)
 
 
 def _taxels(rec: rr.RecordingStream, episode: Episode, clock: _Clock) -> None:
     """Each pad as a heat map of its grid and its moment features (Hyttinen et al.) as series;
     the hand's closing, where the features are taken, as a text log line."""
-    for pad, rows in episode.stream("taxels").groupby("pad", sort=False):
+    taxels = episode.stream("taxels")
+    scale = _taxel_range(taxels["values"])
+    _taxel_scale(rec, scale)
+    for index, (pad, rows) in enumerate(taxels.groupby("pad", sort=False)):
         part = pad_path(str(pad))
         shapes = list(zip(rows["rows"].astype(int), rows["cols"].astype(int)))
         grid_formats = {shape: rr.components.ImageFormat(width=shape[1], height=shape[0], color_model="L",
                                                          channel_datatype="F32") for shape in shapes}
         (height, width), *others = grid_formats
-        rec.log(f"taxels/{part}", rr.DepthImage.from_fields(format=grid_formats[height, width], colormap="turbo",
-                                                           meter=1.0, depth_range=_range(rows["values"])), static=True)
+        rec.log(f"taxels/{part}", rr.DepthImage.from_fields(format=grid_formats[height, width],
+                                                           colormap=TAXEL_COLORMAP, meter=1.0, depth_range=scale),
+                static=True)
         buffers = [np.ascontiguousarray(v, np.float32).view(np.uint8) for v in rows["values"]]  # raw F32 bytes
         per_row = [grid_formats[shape] for shape in shapes] if others else None  # a grid that changes
         rec.send_columns(f"taxels/{part}", indexes=clock.at(rows["t_ns"]),
@@ -136,8 +165,9 @@ def _taxels(rec: rr.RecordingStream, episode: Episode, clock: _Clock) -> None:
         if not others and all(b.size == 4 * height * width for b in buffers):  # one grid, filled: its moments
             grids = np.stack([b.view(np.float32) for b in buffers]).reshape(-1, height, width)
             fingertip = is_fingertip(str(pad), episode.meta)
-            _series(rec, f"moments/{part}", clock, rows["t_ns"], pad_moments(grids, 1 if fingertip else 0),
-                    tuple(f"{pad}.{m}" for m in moment_names(fingertip)))
+            names = tuple(f"{pad}.{m}" for m in moment_names(fingertip))
+            _series(rec, f"moments/{part}", clock, rows["t_ns"], pad_moments(grids, 1 if fingertip else 0), names,
+                    3 * index)
     closed = episode.meta.get("closed_ns")
     if isinstance(closed, int):
         rec.send_columns("episode", indexes=clock.at([closed]), columns=rr.TextLog.columns(

@@ -6,18 +6,22 @@ the Hugging Face ``configs:`` list, one config per table (``episodes`` the defau
 ``datasets.load_dataset("dataset", "imu")`` reads one table; its text says how to read each
 table with pandas, pyarrow, DuckDB and ``tactile_data``, how times are stored, and every column.
 
-The card is generated from the episodes' rows and ``schemas/tables``: written atomically, only
-when its text changes (a resumed conversion touches nothing), and ``validate`` checks it.
+The card is generated from the episodes' rows, the file hashes their manifests record and
+``schemas/tables``: written atomically, only when its text changes (a resumed conversion touches
+nothing), and ``validate`` checks it.
 """
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from tactile_data.atomic import atomic_path
+from tactile_data.files import read_regular_bytes
+from tactile_data.formats.digest import dataset_digest
 from tactile_data.formats.tables import table_schema
 from tactile_data.streams import DATASET_TABLES, KINDS, STREAM_TABLES, sort_streams
 
@@ -50,13 +54,22 @@ def files_of(table: str) -> str:
     return f"{table}.parquet" if table in DATASET_TABLES else f"{table}/*.parquet"
 
 
-def card_configs(tables: Sequence[str]) -> str:
-    """The YAML front matter (between ``---`` lines) with one Hugging Face config per table."""
+def card_configs(tables: Sequence[str], digest: str) -> str:
+    """The YAML front matter (between ``---`` lines): one Hugging Face config per table, and a
+    ``dataset_info`` entry per config naming the dataset's digest
+    (:func:`~tactile_data.formats.digest.dataset_digest`). ``datasets``
+    (5.x) keys its cache of a local folder on the folder's name, the configs' file patterns and
+    these entries, never on the files themselves: the digest makes a changed dataset, or another
+    one in a folder of the same name, read afresh."""
     lines = ["---", "pretty_name: Tactile grasp episodes", "tags:", "- robotics", "- tactile", "configs:"]
     for table in tables:
         lines += [f"- config_name: {table}", f"  data_files: {files_of(table)}"]
         if table == "episodes":
             lines.append("  default: true")
+    lines.append("dataset_info:")
+    for table in tables:
+        about = f"Tactile grasp episodes, {table} table; content sha256 {digest}"
+        lines += [f"- config_name: {table}", f"  description: {json.dumps(about)}"]
     return "\n".join([*lines, "---"])
 
 
@@ -83,40 +96,31 @@ folder with one file per episode, each holding that episode's rows with its `epi
 ```python
 import pandas as pd
 episodes = pd.read_parquet("dataset/episodes.parquet")
-streams = pd.read_parquet("dataset/streams.parquet")    # which streams each episode has
-imu = pd.read_parquet("dataset/imu")                    # every episode's rows of one table
-one = pd.read_parquet("dataset/imu/trial_000.parquet")  # one episode's
-```
-
-```python
-import pyarrow.dataset as pads
-imu = pads.dataset("dataset/imu", format="parquet").to_table()
-```
-
+streams = pd.read_parquet("dataset/streams.parquet")  # which streams each episode has
+{pandas}```
+{pyarrow}
 ```sql
 -- DuckDB
-SELECT * FROM 'dataset/imu/*.parquet' WHERE episode_id = 'trial_000' ORDER BY t_ns;
-SELECT e.episode_id, e.label, s.stream, s.count, s.rate_hz
+{duckdb}SELECT e.episode_id, e.label, s.stream, s.count, s.rate_hz
 FROM 'dataset/episodes.parquet' e JOIN 'dataset/streams.parquet' s USING (episode_id);
 ```
 
 ```python
-from datasets import load_dataset                 # Hugging Face: one config per table
-imu = load_dataset("dataset", "imu", split="train")
+from datasets import load_dataset  # Hugging Face: one config per table
 episodes = load_dataset("dataset", split="train")  # the default config: episodes
-```
+{hugging_face}```
+
+Hugging Face `datasets` caches each config it reads under a key made of this folder's name,
+the configs and the `dataset_info` above, which holds the dataset's content digest: a changed
+dataset, or another one in a folder of the same name, is read afresh. Edited the tables by hand?
+Pass `download_mode="force_redownload"`.
 
 ```python
-import tactile_data as td                         # episodes with their streams as DataFrames
+import tactile_data as td  # episodes with their streams as DataFrames
 ds = td.open_dataset("dataset")
 episode = ds.episode(ds.episodes["episode_id"][0])
-frames = episode.stream("tactip_0")               # t_ns, frame, image (decoded on use)
-```
-
-A frame's `image` is `height` x `width` uint8 grayscale pixels, row-major:
-`np.frombuffer(row.image, np.uint8).reshape(row.height, row.width)`. The `frames` table holds
-every camera of an episode; its `stream` column says which (`tactip_<k>`).
-
+{tactile_data}```
+{frames}
 ## Times
 
 Every `*_ns` column is an int64 count of nanoseconds since the Unix epoch (UTC, the recording
@@ -125,6 +129,43 @@ keeps all nine digits (Spark's timestamps keep microseconds only) and durations 
 differences. To see them as times: pandas `pd.to_datetime(df["t_ns"], utc=True)`, pyarrow
 `pc.cast(table["t_ns"], pa.timestamp("ns", "UTC"))`, DuckDB `make_timestamp(t_ns // 1000)`.
 """
+FRAMES_NOTE = """
+A frame's `image` is `height` x `width` uint8 grayscale pixels, row-major:
+`np.frombuffer(row.image, np.uint8).reshape(row.height, row.width)`. The `frames` table holds
+every camera of an episode; its `stream` column says which (`tactip_<k>`).
+"""
+
+
+def _example(tables: Sequence[str], rows: Sequence[dict[str, Any]]) -> tuple[str, str, str] | None:
+    """The stream table the reading examples use (one without images if there is one), with an
+    episode that has rows in it and that episode's stream; ``None`` for a dataset without streams."""
+    kinds = {kind.table: kind.name for kind in KINDS}
+    stream_tables = [t for t in tables if t not in DATASET_TABLES]
+    for table in sorted(stream_tables, key=lambda t: t == "frames"):
+        for row in rows:
+            stream = next((s["stream"] for s in row.get("streams", ()) if s["kind"] == kinds[table]), None)
+            if stream is not None:
+                return table, row["episode_id"], stream
+    return None
+
+
+def _reading(tables: Sequence[str], rows: Sequence[dict[str, Any]]) -> str:
+    """The card's reading examples, naming a table, an episode and a stream this dataset has."""
+    example = _example(tables, rows)
+    if example is None:
+        parts = dict.fromkeys(("pandas", "pyarrow", "duckdb", "hugging_face", "tactile_data"), "")
+    else:
+        table, episode, stream = example
+        parts = {
+            "pandas": f"{table} = pd.read_parquet(\"dataset/{table}\")  # every episode's rows of one table\n"
+                      f"one = pd.read_parquet(\"dataset/{table}/{episode}.parquet\")  # one episode's\n",
+            "pyarrow": f"\n```python\nimport pyarrow.dataset as pads\n"
+                       f"{table} = pads.dataset(\"dataset/{table}\", format=\"parquet\").to_table()\n```\n",
+            "duckdb": f"SELECT * FROM 'dataset/{table}/*.parquet' WHERE episode_id = '{episode}' ORDER BY t_ns;\n",
+            "hugging_face": f"{table} = load_dataset(\"dataset\", \"{table}\", split=\"train\")\n",
+            "tactile_data": f"rows = episode.stream(\"{stream}\")  # one stream of it\n",
+        }
+    return READING.format(**parts, frames=FRAMES_NOTE if "frames" in tables else "")
 
 
 def _columns(table: str) -> list[str]:
@@ -140,20 +181,20 @@ def _columns(table: str) -> list[str]:
     return [*lines, ""]
 
 
-def card_text(rows: Iterable[dict[str, Any]]) -> str:
-    """The card of a dataset of these episode rows (as :func:`~tactile_data.formats.parquet_dataset.episode_row`
-    gives them, with their ``streams``)."""
+def card_text(rows: Iterable[dict[str, Any]], dataset: Path) -> str:
+    """The card of the dataset folder ``dataset`` of these episode rows (as
+    :func:`~tactile_data.formats.parquet_dataset.episode_row` gives them, with their ``streams``)."""
     rows = sorted(rows, key=lambda r: r["episode_id"])
     tables = card_tables(rows)
     lines = [
-        card_configs(tables), "",
+        card_configs(tables, dataset_digest(dataset, rows)), "",
         "# Tactile grasp episodes", "",
         "Written by `tactile-data convert` (and `annotate`), which rewrite this card whenever the dataset "
         "changes: edits here are lost.", "",
         *_summary(rows), "",
         "| table (config) | files | rows | key |", "|---|---|---|---|",
         *(f"| {t} | `{files_of(t)}` | {_about(t)[0]} | {_about(t)[1]} |" for t in tables), "",
-        READING,
+        _reading(tables, rows),
         "## Columns", "",
     ]
     for table in tables:
@@ -164,10 +205,10 @@ def card_text(rows: Iterable[dict[str, Any]]) -> str:
 def write_card(dataset: Path, rows: Iterable[dict[str, Any]]) -> Path:
     """Writes ``dataset/README.md`` atomically unless it already holds exactly that text; returns its path."""
     path = dataset / CARD_FILE
-    text = card_text(rows).encode()
+    text = card_text(rows, dataset).encode()
     try:
-        same = path.read_bytes() == text
-    except OSError:
+        same = read_regular_bytes(path, len(text)) == text
+    except OSError:  # absent, larger, or not a regular file (a FIFO): replaced
         same = False
     if not same:
         with atomic_path(path) as tmp:

@@ -12,7 +12,7 @@ import struct
 import zlib
 from collections import defaultdict
 from collections.abc import Iterable, Iterator
-from contextlib import AbstractContextManager, ExitStack, contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
@@ -21,23 +21,33 @@ import pandas as pd
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
-from mcap.reader import McapReader, SeekingReader
 from mcap.records import Channel, Footer, Schema
 from mcap.records import Message as McapMessage
-from mcap.stream_reader import StreamReader
+from mcap.summary import Summary
 from mcap.writer import CompressionType, IndexType, Writer
 from rosbags.serde import SerdeError
 
 from tactile_data import __version__
 from tactile_data.atomic import Stage, atomic_path
 from tactile_data.episode import Episode
-from tactile_data.errors import EpisodeFileError, reading
-from tactile_data.formats.episode_record import episode_fields, from_fields
+from tactile_data.errors import EpisodeFileError, reading, reason
+from tactile_data.files import NotRegularFile, open_regular
+from tactile_data.formats.episode_record import FieldError, episode_fields, from_fields
+from tactile_data.formats.mcap_records import BoundsError, McapFile
 from tactile_data.ros.messages import Message, episode_messages
 from tactile_data.ros.typestore import msgdef, typestore
-from tactile_data.streams import EPISODE_INFO, PHASES, find_kind, sort_streams, stream_of_topic, view_of_topic
+from tactile_data.streams import (
+    EPISODE_INFO,
+    KINDS,
+    PHASES,
+    find_kind,
+    sort_streams,
+    stream_of_topic,
+    view_of_topic,
+)
 
 __all__ = [
+    "EPISODE_TOPICS",
     "MCAP_ERRORS",
     "METADATA_NAME",
     "McapEpisodeWriter",
@@ -47,9 +57,11 @@ __all__ = [
     "read_mcap_episode",
     "rewrite_mcap_episode",
     "salvage_messages",
+    "topic_type",
 ]
 
 METADATA_NAME = "tactile_data.episode"
+EPISODE_TOPICS = frozenset({EPISODE_INFO.name, *(t.name for t in PHASES.topics)})  # written anew, not samples
 CHUNK_SIZE = 4 * 1024 * 1024
 # What mcap, zstd and rosbags raise on a truncated or corrupt file (CRC mismatches are ValueErrors).
 MCAP_ERRORS = (McapError, SerdeError, zstandard.ZstdError, struct.error, EOFError, ValueError)
@@ -136,10 +148,32 @@ class McapEpisodeWriter:
         self._stack.close()
 
 
-def mcap_errors(path: Path) -> AbstractContextManager[None]:
-    """Turns what a truncated or corrupt MCAP file raises inside the block into an
+@contextmanager
+def mcap_errors(path: Path) -> Iterator[None]:
+    """Turns what a truncated, corrupt or hostile MCAP file raises inside the block (a size
+    beyond the bounds of :mod:`~tactile_data.formats.mcap_records` included) into an
     :class:`EpisodeFileError` naming ``path``."""
-    return reading(path, "an MCAP episode", MCAP_ERRORS)
+    try:
+        with reading(path, "an MCAP episode", MCAP_ERRORS):
+            yield
+    except BoundsError as error:
+        raise EpisodeFileError(path, str(error)) from None
+
+
+@contextmanager
+def open_episode_file(path: Path) -> Iterator[BinaryIO]:
+    """Opens an MCAP file, a regular file only (a FIFO named like an episode would block).
+
+    Raises:
+        EpisodeFileError: ``path`` is not a regular file.
+        OSError: It cannot be opened.
+    """
+    try:
+        f = open_regular(path)
+    except NotRegularFile as error:
+        raise EpisodeFileError(path, error.problem) from None
+    with f:
+        yield f
 
 
 def mcap_size(f: BinaryIO) -> int:
@@ -192,20 +226,21 @@ def check_crcs(f: BinaryIO) -> None:
 
 
 @contextmanager
-def open_mcap(path: Path, *, check_all_crcs: bool = False) -> Iterator[McapReader]:
-    """Opens an MCAP file; chunk CRCs are checked on every read, and inside the block what a
-    truncated or corrupt file raises becomes an :class:`EpisodeFileError` naming ``path``.
+def open_mcap(path: Path, *, check_all_crcs: bool = False) -> Iterator[McapFile]:
+    """Opens an MCAP file (a regular file only) to read within bounds (:class:`McapFile`);
+    chunk CRCs are checked on every read, and inside the block what a truncated, corrupt or
+    hostile file raises becomes an :class:`EpisodeFileError` naming ``path``.
 
     Args:
         path: The file.
         check_all_crcs: Also check the data section and summary CRCs first (:func:`check_crcs`):
             one pass over the file, for callers that use records outside the chunks (metadata).
     """
-    with open(path, "rb") as f, mcap_errors(path):
+    with open_episode_file(path) as f, mcap_errors(path):
         if check_all_crcs:
             check_crcs(f)
-            f.seek(0)  # the reader starts at the opening magic
-        yield SeekingReader(f, validate_crcs=True, record_size_limit=mcap_size(f))
+        mcap_size(f)
+        yield McapFile(f)
 
 
 def _schema_name(path: Path, schema: Schema | None, channel: Channel) -> str:
@@ -215,29 +250,59 @@ def _schema_name(path: Path, schema: Schema | None, channel: Channel) -> str:
     return schema.name
 
 
+def topic_type(topic: str) -> str | None:
+    """The message type that the stream kinds give a topic (``None``: a topic of no kind)."""
+    if topic == EPISODE_INFO.name:
+        return EPISODE_INFO.type
+    for kind in KINDS:
+        stream = stream_of_topic(topic) if kind.frames else kind.name
+        if stream is not None and kind.matches(stream):
+            for t in kind.topics_of(stream):
+                if t.name == topic:
+                    return t.type
+            if view := view_of_topic(kind, topic):
+                return view.type
+    return None
+
+
+def _check_types(path: Path, summary: Summary) -> None:
+    """Refuses a channel whose schema is not the type its topic's stream kind has (JointState on ``/imu``)."""
+    for channel in summary.channels.values():
+        expected, schema = topic_type(channel.topic), summary.schemas.get(channel.schema_id)
+        if expected is not None and schema is not None and schema.name != expected:
+            raise EpisodeFileError(path, f"{channel.topic} carries {schema.name}, not {expected}")
+
+
 def read_mcap_episode(path: Path) -> Episode:
     """Returns the episode stored in an MCAP file; streams are read when first asked for.
 
     The metadata record lies outside every chunk, so the data section CRC is checked first (one
     streaming pass over the file, a few ms for a 7 s two-camera episode), and the summary CRC;
-    each stream's chunk CRCs are checked when it is read.
+    each stream's chunk CRCs are checked when it is read. Every field of the metadata record is
+    checked for its type, and every topic for its message type.
 
     Raises:
-        EpisodeFileError: The file is truncated, corrupt, or not an MCAP episode written by tactile-data.
+        EpisodeFileError: The file is truncated, corrupt, hostile (sizes beyond the bounds), not
+            a regular file, or not an MCAP episode written by tactile-data (a field or topic of
+            the wrong type: the message names it).
     """
     with open_mcap(path, check_all_crcs=True) as reader:
-        summary = reader.get_summary()
+        summary = reader.get_summary() or Summary()
+        _check_types(path, summary)
         fields = next((m.metadata for m in reader.iter_metadata() if m.name == METADATA_NAME), None)
         if fields is None:
             raise EpisodeFileError(path, f"no {METADATA_NAME} metadata record: not a tactile-data episode")
         topics: dict[str, list[str]] = defaultdict(list)
-        for channel in (summary.channels.values() if summary else []):
+        for channel in summary.channels.values():
             if (stream := stream_of_topic(channel.topic)) is not None:
                 kind = find_kind(stream)
                 if kind is None or view_of_topic(kind, channel.topic) is None:  # views are not read back
                     topics[stream].append(channel.topic)
         sources = {stream: _loader(path, stream, topics[stream]) for stream in sort_streams(topics)}
-        return from_fields(fields, sources=sources)
+        try:
+            return from_fields(fields, sources=sources)
+        except FieldError as error:
+            raise EpisodeFileError(path, f"metadata record: {error}") from None
 
 
 def _loader(path: Path, stream: str, topics: list[str]) -> Any:
@@ -246,7 +311,10 @@ def _loader(path: Path, stream: str, topics: list[str]) -> Any:
         if kind is None or kind.episode_level:
             raise EpisodeFileError(path, f"stream {stream!r} has no reader in this version")
         messages, sequences = read_messages(path, topics)
-        return kind.from_messages(stream, messages, sequences)
+        try:
+            return kind.from_messages(stream, messages, sequences)
+        except (ValueError, IndexError, KeyError) as error:  # messages of the right type that do not fit the stream
+            raise EpisodeFileError(path, f"stream {stream}: {reason(error)}") from None
 
     return load
 
@@ -281,10 +349,9 @@ def salvage_messages(path: Path) -> tuple[dict[str, list[Any]], dict[str, list[i
     channels: dict[int, Channel] = {}
     messages: dict[str, list[Any]] = defaultdict(list)
     sequences: dict[str, list[int]] = defaultdict(list)
-    with open(path, "rb") as f:
-        records = StreamReader(f, validate_crcs=True, record_size_limit=os.fstat(f.fileno()).st_size).records
+    with open_episode_file(path) as f, mcap_errors(path):
         try:
-            for record in records:
+            for record in McapFile(f).records():
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
@@ -303,8 +370,9 @@ def salvage_messages(path: Path) -> tuple[dict[str, list[Any]], dict[str, list[i
     return messages, sequences, False
 
 
-def rewrite_mcap_episode(path: Path, episode: Episode) -> None:
-    """Rewrites an episode file with new episode-level fields (phases, labels), atomically.
+def rewrite_mcap_episode(path: Path, episode: Episode, *, stage: Stage | None = None) -> None:
+    """Rewrites an episode file with new episode-level fields (phases, labels), atomically (with
+    ``stage``, put in place by its commit).
 
     Sample messages are copied as they are, in time order (their chunk CRCs checked, so that
     corruption is not copied under new CRCs); episode info, phases and metadata are written anew,
@@ -313,10 +381,9 @@ def rewrite_mcap_episode(path: Path, episode: Episode) -> None:
     Raises:
         EpisodeFileError: The file is truncated or corrupt; it is left as it is.
     """
-    episode_level = {EPISODE_INFO.name, *(t.name for t in PHASES.topics)}
-    with open_mcap(path) as reader, McapEpisodeWriter(path) as writer:
+    with open_mcap(path) as reader, McapEpisodeWriter(path, stage=stage) as writer:
         samples = (Message(m.log_time, c.topic, _schema_name(path, s, c), m.data, m.sequence)
-                   for s, c, m in reader.iter_messages(log_time_order=True) if c.topic not in episode_level)
+                   for s, c, m in reader.iter_messages(log_time_order=True) if c.topic not in EPISODE_TOPICS)
         head = next(samples, None)
         rest = itertools.chain([] if head is None else [head], samples)
         first = None if head is None else head.t_ns

@@ -30,9 +30,10 @@ import pyarrow.parquet as pq
 
 from tactile_data.atomic import Stage, atomic_path
 from tactile_data.episode import PHASES, Episode, Frame
-from tactile_data.errors import reading
+from tactile_data.errors import EpisodeFileError, reading
+from tactile_data.files import NotRegularFile, regular_descriptor
 from tactile_data.formats.episode_record import episode_fields, from_values
-from tactile_data.formats.tables import table_schema
+from tactile_data.formats.tables import row_fields, table_problems, table_schema
 from tactile_data.streams import kind_of, sort_streams, table_of_stream
 
 __all__ = [
@@ -46,6 +47,7 @@ __all__ = [
     "open_dataset",
     "read_episode_rows",
     "read_parquet",
+    "read_table",
     "table_of_stream",
     "write_episodes_table",
 ]
@@ -61,14 +63,37 @@ WRITE_OPTIONS = {"compression": "zstd", "write_page_checksum": True}
 
 
 def read_parquet(path: Path) -> pa.Table:
-    """Reads a whole Parquet file, its page checksums verified.
+    """Reads a whole Parquet file, its page checksums verified; only a regular file is opened.
 
     Raises:
-        EpisodeFileError: The file is truncated or corrupt.
+        EpisodeFileError: The file is truncated or corrupt, or not a regular file (a FIFO).
         OSError: The file cannot be opened.
     """
-    with pa.OSFile(str(path)) as source, reading(path, "a Parquet table", PARQUET_ERRORS):
-        return pq.read_table(source, page_checksum_verification=True)
+    with ExitStack() as stack:
+        try:
+            name = stack.enter_context(regular_descriptor(path))
+        except NotRegularFile as error:
+            raise EpisodeFileError(path, error.problem) from None
+        with reading(path, "a Parquet table", PARQUET_ERRORS), pa.OSFile(name) as file:
+            return pq.read_table(file, page_checksum_verification=True)
+
+
+def read_table(path: Path, name: str) -> pa.Table:
+    """Reads one file of a table (``episodes``, ``streams``, ``taxels``, ...) as its layout has
+    it: every column of ``schemas/tables/<name>.json`` in its type (columns of another type that
+    converts without loss, such as pandas' ``large_string``, are converted), the values that
+    readers rely on checked (:func:`table_problems`). Columns beyond the layout are kept.
+
+    Raises:
+        EpisodeFileError: Naming the file and the first problem (a missing column, a column of
+            the wrong type, a pad whose values disagree with its grid, ...); see :func:`read_parquet`.
+        OSError: The file cannot be opened.
+    """
+    table, problems = table_problems(read_parquet(path), name)
+    if problems:
+        more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
+        raise EpisodeFileError(path, problems[0] + more)
+    return table
 
 
 def read_episode_rows(dataset: Path) -> list[dict[str, Any]]:
@@ -77,11 +102,11 @@ def read_episode_rows(dataset: Path) -> list[dict[str, Any]]:
     :func:`episode_row` gives them and :func:`write_episodes_table` takes them.
 
     Raises:
-        EpisodeFileError: A table is truncated or corrupt.
+        EpisodeFileError: A table is truncated, corrupt or not of its layout (:func:`read_table`).
         OSError: A table cannot be read (``FileNotFoundError``: it is missing).
     """
-    rows = read_parquet(dataset / EPISODES_FILE).to_pylist()
-    streams = _streams_by_episode(read_parquet(dataset / STREAMS_FILE).to_pylist())
+    rows = read_table(dataset / EPISODES_FILE, "episodes").to_pylist()
+    streams = _streams_by_episode(read_table(dataset / STREAMS_FILE, "streams").to_pylist())
     return [{**row, "streams": streams.get(row["episode_id"], [])} for row in rows]
 
 
@@ -270,7 +295,7 @@ class Dataset:
 
     Raises:
         FileNotFoundError: ``root`` holds no ``episodes.parquet`` or no ``streams.parquet``.
-        EpisodeFileError: One of them is truncated or corrupt.
+        EpisodeFileError: One of them is truncated, corrupt or not of its layout (:func:`read_table`).
     """
 
     def __init__(self, root: Path) -> None:
@@ -280,8 +305,8 @@ class Dataset:
                 raise FileNotFoundError(f"{root}: no {name}: not a tactile-data dataset"
                                         + (" (or one of an earlier version: convert again)" if name == STREAMS_FILE
                                            else ""))
-        table = read_parquet(root / EPISODES_FILE)
-        streams = read_parquet(root / STREAMS_FILE)
+        table = read_table(root / EPISODES_FILE, "episodes")
+        streams = read_table(root / STREAMS_FILE, "streams")
         self.episodes: pd.DataFrame = table.to_pandas(types_mapper=EXACT_INTS.get)
         self.streams: pd.DataFrame = streams.to_pandas(types_mapper=EXACT_INTS.get)
         self._rows = {row["episode_id"]: row for row in table.to_pylist()}
@@ -306,12 +331,13 @@ class Dataset:
         """:meth:`table` as an Arrow table (no conversion to pandas).
 
         Raises:
-            EpisodeFileError: The table's file is truncated or corrupt.
+            EpisodeFileError: The table's file is truncated, corrupt or not of its layout
+                (:func:`read_table`: a pad whose values disagree with its grid, ...).
         """
         path = self.root / name / f"{episode_id}.parquet"
-        if not path.exists():
+        if not (path.exists() or path.is_symlink()):
             return None
-        return read_parquet(path).drop_columns("episode_id")
+        return read_table(path, name).drop_columns("episode_id")
 
     def episode(self, episode_id: str) -> Episode:
         """Returns one episode; its streams are read when first asked for.
@@ -321,12 +347,7 @@ class Dataset:
         """
         if episode_id not in self._rows:
             raise KeyError(f"{self.root}: no episode {episode_id!r}")
-        row = self._rows[episode_id]
-        values = {name: row[name] for name in ("episode_id", "source", "object", "label", "phases_method",
-                                               "converter_version")}
-        values.update({name: json.loads(row[f"{name}_json"]) for name in ("meta", "inputs", "report")})
-        values["phases"] = {p: (row[f"{p}_start_ns"], row[f"{p}_end_ns"]) for p in PHASES
-                            if row[f"{p}_start_ns"] is not None}
+        values, _ = row_fields(self._rows[episode_id])  # the reader checked them
         streams = {s["stream"]: s for s in self._streams.get(episode_id, [])}
         sources = {name: (lambda s=streams[name]: self._stream(episode_id, s)) for name in sort_streams(streams)}
         return from_values(values, sources=sources)
@@ -335,6 +356,8 @@ class Dataset:
         stream, kind = entry["stream"], kind_of(entry["stream"])
         assert kind.table is not None  # streams.parquet lists sample streams only
         data = self.arrow(kind.table, episode_id)
+        if data is None and not entry["count"]:  # an empty stream: an empty table of its columns
+            data = table_schema(kind.table).empty_table().drop_columns("episode_id")
         if data is None:
             raise FileNotFoundError(f"{self.root}: stream {stream} of {episode_id} is missing "
                                     f"({kind.table}/{episode_id}.parquet)")

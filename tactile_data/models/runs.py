@@ -5,22 +5,30 @@ A model folder holds ``model.json`` (the kind, the settings, the dataset and the
 result; ``"status": "trained"`` once complete), ``split.json`` (the split, with the feature
 statistics of the training split) and the weights: ``checkpoint.pt`` (state dicts, read with
 ``weights_only=True``) for the networks, ``klr.npz`` for the kernel logistic regression. Training
-a network again into the same folder with the same settings resumes it.
+a network again into the same folder with the same settings, on a dataset whose content is
+unchanged (each episode's row and files, as ``model.json`` records them), resumes it; a training
+whose loss or weights became non-finite ends ``"status": "failed"`` with its reason, and is never
+evaluated or resumed (``--overwrite`` starts afresh).
 """
 
 from __future__ import annotations
 
-import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args, get_type_hints
 
 import numpy as np
 import torch
 
 from tactile_data.atomic import atomic_path
+from tactile_data.errors import FileError, described, reason
+from tactile_data.files import open_regular
+from tactile_data.formats.digest import episode_digests
+from tactile_data.formats.parquet_dataset import open_dataset, read_episode_rows
+from tactile_data.jsonfile import load_json_file
 from tactile_data.lock import output_lock
 from tactile_data.models.klr import KernelLogisticRegression, PrototypeKLR
 from tactile_data.models.klr_analysis import backward_elimination, loo_object_cv, mds
@@ -29,11 +37,11 @@ from tactile_data.models.ndconv_net import PRESETS, NDConvNet
 from tactile_data.models.report import Report, markdown_table, to_json
 from tactile_data.models.robustness import robustness
 from tactile_data.models.sequence_net import TaxelSequenceNet
-from tactile_data.models.training import CHECKPOINT, TrainConfig, predict, train
+from tactile_data.models.training import CHECKPOINT, TrainConfig, TrainingFailed, predict, train
 from tactile_data.torch import MomentFeatureDataset, TaxelSequenceDataset, TripletDataset
 from tactile_data.torch.splits import Split
 
-__all__ = ["KINDS", "ModelError", "Settings", "evaluate_models", "train_model"]
+__all__ = ["KINDS", "ModelError", "Settings", "TrainingFailed", "dataset_content", "evaluate_models", "train_model"]
 
 MODEL_FILE, SPLIT_FILE, KLR_FILE = "model.json", "split.json", "klr.npz"
 FORMAT = 1
@@ -42,6 +50,9 @@ FORMAT = 1
 KLR_CS = (1e-3, 1e-2, 1e-1, 1.0)
 KLR_SIGMAS = (0.0625, 0.25, 1.0, 4.0, 16.0)
 ELIMINATION_FOLDS = 5  # backward elimination cross-validates over objects in this many folds (d^2 / 2 of them)
+# What each kind's training needs of a dataset, for the error when none of its episodes has it.
+NEEDS = {"ndconv": "frames of a tactile camera, as exo datasets have",
+         "sequence": "taxel pads over time, as barrett and robotiq datasets have"}
 
 
 class ModelError(ValueError):
@@ -74,6 +85,18 @@ class Settings:
     lr: float | None = None
     adam_eps: float | None = None
 
+    def __post_init__(self) -> None:
+        for name, hint in get_type_hints(type(self)).items():
+            value, kinds = getattr(self, name), get_args(hint) or (hint,)
+            kinds = (*kinds, int) if float in kinds else kinds  # a float field takes an integer too
+            if isinstance(value, bool) or not isinstance(value, kinds):
+                shown = " or ".join("None" if k is type(None) else k.__name__ for k in dict.fromkeys(kinds))
+                raise TypeError(f"{name} must be {shown}, not {value!r}")
+        for name in ("epochs", "size", "length", "lr", "adam_eps"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, not {value}")
+
     def split_args(self) -> dict[str, Any]:
         return {"split_by": self.split_by, "test_fraction": self.test_fraction, "seed": self.seed}
 
@@ -85,24 +108,55 @@ def _write_json(path: Path, value: Any) -> None:
 
 def _read_model(folder: Path, kind: str) -> dict[str, Any]:
     try:
-        info = json.loads((folder / MODEL_FILE).read_text(encoding="utf-8"))
+        info = load_json_file(folder / MODEL_FILE)
     except FileNotFoundError:
         raise ModelError(f"{folder}: not a model folder (no {MODEL_FILE})") from None
-    except (OSError, ValueError) as error:
-        raise ModelError(f"{folder / MODEL_FILE}: unreadable ({error})") from None
+    except FileError as error:  # a FIFO, too large or deep, not JSON: one line naming it
+        raise ModelError(str(error)) from None
     if not isinstance(info, dict) or info.get("format") != FORMAT or info.get("kind") not in KINDS:
         raise ModelError(f"{folder / MODEL_FILE}: not a tactile-data model")
     if info["kind"] != kind:
         raise ModelError(f"{folder}: a {info['kind']} model, not {kind}")
+    if info.get("status") == "failed":
+        raise ModelError(f"{folder}: its training failed ({info.get('reason')}); it has no model to evaluate")
     if info.get("status") != "trained":
         raise ModelError(f"{folder}: training did not finish (train again into it to resume)")
     try:
+        if not isinstance(info["settings"], dict):
+            raise TypeError("settings is not an object")
         Settings(**info["settings"])
-        if not isinstance(info["result"], dict):
-            raise TypeError("result is not an object")
-    except (KeyError, TypeError) as error:
+        _check_result(kind, info["result"])
+    except (KeyError, TypeError, ValueError) as error:
         raise ModelError(f"{folder / MODEL_FILE}: not a tactile-data model ({error})") from None
     return info
+
+
+# The fields of each kind's "result" in model.json that evaluation reads, and their types.
+RESULT_FIELDS: dict[str, dict[str, type | tuple[type, ...]]] = {
+    "klr": {"c": (int, float), "sigma": (int, float), "cv_accuracy": (int, float), "features": list},
+    "ndconv": {"architecture": dict, "losses": list, "parameters": int, "optimiser": dict},
+    "sequence": {"architecture": dict, "losses": list, "parameters": int, "optimiser": dict, "channels": list},
+}
+
+
+def _check_result(kind: str, result: Any) -> None:
+    """Raises TypeError naming the first field of a model's result that is missing or mistyped."""
+    if not isinstance(result, dict):
+        raise TypeError("result is not an object")
+    for name, kinds in RESULT_FIELDS[kind].items():
+        if isinstance(result.get(name), bool) or not isinstance(result.get(name), kinds):
+            raise TypeError(f"result.{name} is {result.get(name)!r}")
+    batch = result["optimiser"].get("batch_size", 0) if kind != "klr" else 1
+    if not (_count(batch) and batch > 0):
+        raise TypeError(f"result.optimiser.batch_size is {batch!r}")
+    architecture = result.get("architecture", {})
+    if kind == "sequence" and (set(architecture) != {"channels", "strains"}
+                               or not all(map(_count, architecture.values()))):
+        raise TypeError(f"result.architecture is {architecture!r}")
+
+
+def _count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
 def _config(settings: Settings, **defaults: Any) -> TrainConfig:
@@ -172,7 +226,9 @@ def _train_network(kind: str, root: Path, out: Path, settings: Settings,
     spec = NETWORKS[kind]
     dataset = spec.data(root, "train", settings, progress, **settings.split_args())
     if not len(dataset):
-        raise ValueError(f"{root}: no labelled training episodes for {kind} ({dataset.spec})")
+        left_out = "; ".join(f"{len(ids)} {reason}" for reason, ids in dataset.excluded.items())
+        raise ValueError(f"{root}: no labelled training episodes for {kind}" + (f" ({left_out})" if left_out else "")
+                         + f"; {kind} needs {NEEDS[kind]}")
     architecture = _architecture(kind, dataset)
     torch.manual_seed(settings.seed)  # the initial weights
     model = _network(kind, settings, architecture)
@@ -189,9 +245,10 @@ def _load_network(kind: str, folder: Path, info: dict[str, Any]) -> torch.nn.Mod
         state = torch.load(folder / CHECKPOINT, weights_only=True, map_location="cpu")
         model.load_state_dict(state["model"])
     except Exception as error:  # noqa: BLE001 - any unreadable or foreign file: one line
-        first = str(error).strip().splitlines()[0] if str(error).strip() else ""
         raise ModelError(f"{folder / CHECKPOINT}: unreadable, or not this model's weights "
-                         f"({type(error).__name__}: {first})") from None
+                         f"({described(error)})") from None
+    if not all(torch.isfinite(p).all() for p in model.parameters()):
+        raise ModelError(f"{folder / CHECKPOINT}: its weights are not finite (the training diverged)")
     return model
 
 
@@ -230,17 +287,17 @@ def _load_klr(folder: Path, info: dict[str, Any]) -> PrototypeKLR:
     model = PrototypeKLR(c=result["c"], sigma=result["sigma"])
     model.models_ = {}
     try:
-        with np.load(folder / KLR_FILE, allow_pickle=False) as arrays:
+        with open_regular(folder / KLR_FILE) as file, np.load(file, allow_pickle=False) as arrays:
             fitted: dict[str, dict[str, np.ndarray]] = {}
             for key in arrays.files:
                 name, _, attribute = key.partition("/")
                 fitted.setdefault(name, {})[attribute] = arrays[key]
     except Exception as error:  # noqa: BLE001 - truncated, bad CRC, not an npz: one line
-        first = str(error).strip().splitlines()[0] if str(error).strip() else ""
-        raise ModelError(f"{folder / KLR_FILE}: unreadable ({type(error).__name__}: {first})") from None
-    if "shapeless" not in fitted or not all({"X_fit_", "dual_coef_", "intercept_", "classes_"} <= set(a)
-                                            for a in fitted.values() if "constant" not in a):
-        raise ModelError(f"{folder / KLR_FILE}: not a fitted kernel logistic regression")
+        detail = error.strerror if isinstance(error, OSError) and error.strerror else described(error)
+        raise ModelError(f"{folder / KLR_FILE}: unreadable ({detail})") from None
+    problem = _klr_problem(fitted, len(result["features"]))
+    if problem is not None:
+        raise ModelError(f"{folder / KLR_FILE}: not a fitted kernel logistic regression ({problem})")
     for name, attributes in fitted.items():
         if "constant" in attributes:
             restored: Any = attributes["constant"].item()
@@ -255,41 +312,118 @@ def _load_klr(folder: Path, info: dict[str, Any]) -> PrototypeKLR:
     return model
 
 
+def _klr_problem(fitted: dict[str, dict[str, np.ndarray]], features: int) -> str | None:
+    """What is wrong with the arrays of a ``klr.npz`` (``None``: usable) for ``features`` inputs."""
+    if "shapeless" not in fitted:
+        return "no shapeless model"
+    for name, arrays in fitted.items():
+        if name != "shapeless" and not name.removeprefix("prototype=").lstrip("-").isdigit():
+            return f"{name}: not a prototype's model"
+        if "constant" in arrays:
+            if arrays["constant"].shape != () or arrays["constant"].dtype.kind not in "iu":
+                return f"{name}/constant is not a label"
+            continue
+        missing = {"X_fit_", "dual_coef_", "intercept_", "classes_"} - set(arrays)
+        if missing:
+            return f"{name}: no {', '.join(sorted(missing))}"
+        x, v, b = arrays["X_fit_"], arrays["dual_coef_"], arrays["intercept_"]
+        if x.dtype.kind != "f" or x.ndim != 2 or x.shape[1] != features or not np.isfinite(x).all():
+            return f"{name}/X_fit_ is not {features} finite features per point"
+        if v.dtype.kind != "f" or v.shape != (len(x),) or not np.isfinite(v).all():
+            return f"{name}/dual_coef_ is not one finite weight per point"
+        if b.dtype.kind != "f" or b.shape != () or not np.isfinite(b):
+            return f"{name}/intercept_ is not a finite number"
+        if arrays["classes_"].shape != (2,) or arrays["classes_"].dtype.kind not in "iu":
+            return f"{name}/classes_ is not two labels"
+    return None
+
+
 # --- training ----------------------------------------------------------------------------------
 
 KINDS = ("ndconv", "klr", "sequence")
 
 
-def train_model(kind: str, root: str | Path, out: str | Path, settings: Settings = Settings(), *,
-                progress: bool = True) -> dict[str, Any]:
-    """Trains a bundled model on the training split of the dataset at ``root`` into the folder
-    ``out``; returns what ``model.json`` holds.
+def dataset_content(root: str | Path) -> dict[str, str]:
+    """Each episode's content, as a digest (:func:`~tactile_data.formats.digest.episode_digests`: its
+    rows and, in a convert output, the SHA-256 of its dataset files in its manifest). A resumed
+    training must find them unchanged.
 
     Raises:
-        ModelError: ``out`` holds another model, or is in use by another run.
-        ValueError: The dataset has no usable training episodes.
+        FileNotFoundError: ``root`` is not a converted dataset.
+    """
+    dataset = open_dataset(root).root
+    return episode_digests(dataset, read_episode_rows(dataset))
+
+
+def _changes(before: Any, now: dict[str, str]) -> str | None:
+    """How a dataset's episodes differ from those a model folder records (``None``: the same)."""
+    if before == now:
+        return None
+    if not isinstance(before, dict):
+        return "its model.json records no dataset content"
+    counts = {"changed": sum(1 for e in now if e in before and before[e] != now[e]),
+              "added": len(now.keys() - before.keys()), "removed": len(before.keys() - now.keys())}
+    return "episodes " + ", ".join(f"{what}: {n}" for what, n in counts.items() if n)
+
+
+def _check_resumable(out: Path, info: dict[str, Any]) -> None:
+    """Refuses a model folder that holds weights of another training than ``info``'s: another
+    kind, other settings (the epochs aside), a failed run, or other dataset content."""
+    if not ((out / MODEL_FILE).exists() and any((out / name).exists() for name in (CHECKPOINT, KLR_FILE))):
+        return
+    afresh = "train with --overwrite to start afresh, or into another folder"
+    try:
+        before = load_json_file(out / MODEL_FILE)
+        held = (before["kind"], {k: v for k, v in before["settings"].items() if k != "epochs"})
+    except FileError as error:
+        raise ModelError(f"{error}; {afresh}") from None
+    except (OSError, KeyError, TypeError, AttributeError) as error:
+        raise ModelError(f"{out / MODEL_FILE}: unreadable ({reason(error)}); {afresh}") from None
+    if held != (info["kind"], {k: v for k, v in info["settings"].items() if k != "epochs"}):
+        raise ModelError(f"{out}: holds another model ({held[0]}, {held[1]}); {afresh}")
+    if before.get("status") == "failed":
+        raise ModelError(f"{out}: its training failed ({before.get('reason')}); {afresh}")
+    if (changes := _changes(before.get("dataset_episodes"), info["dataset_episodes"])) is not None:
+        raise ModelError(f"{out}: its dataset {info['dataset']} changed since it was trained ({changes}); {afresh}")
+
+
+def train_model(kind: str, root: str | Path, out: str | Path, settings: Settings = Settings(), *,
+                overwrite: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Trains a bundled model on the training split of the dataset at ``root`` into the folder
+    ``out``; returns what ``model.json`` holds. A network trained there before with the same
+    settings on the same dataset content resumes; ``overwrite`` starts afresh whatever ``out`` holds.
+
+    Raises:
+        ModelError: ``out`` holds another model, a failed one, or one of other dataset content
+            (without ``overwrite``), or is in use by another run.
+        TrainingFailed: The loss or the weights became non-finite.
+        ValueError: The dataset has no usable training episodes, or the checkpoint cannot be resumed
+            from (``model.json`` records the failure, as for TrainingFailed).
     """
     if kind not in KINDS:
         raise ValueError(f"unknown model {kind!r} (models: {', '.join(KINDS)})")
     root, out, settings = Path(root), Path(out), _resolved(kind, settings)
+    content = dataset_content(root)
     out.mkdir(parents=True, exist_ok=True)
     with output_lock(out):
-        wanted = asdict(settings)
-        info: dict[str, Any] = {"format": FORMAT, "kind": kind, "settings": wanted, "dataset": str(root.resolve()),
-                                "status": "training"}
-        if (out / MODEL_FILE).exists() and any((out / name).exists() for name in (CHECKPOINT, KLR_FILE)):
-            try:
-                before = json.loads((out / MODEL_FILE).read_text(encoding="utf-8"))
-                held = (before["kind"], {k: v for k, v in before["settings"].items() if k != "epochs"},
-                        before["dataset"])
-            except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
-                raise ModelError(f"{out / MODEL_FILE}: unreadable ({error}); train into another folder") from None
-            if held != (kind, {k: v for k, v in wanted.items() if k != "epochs"}, info["dataset"]):
-                raise ModelError(f"{out}: holds another model ({held[0]} on {held[2]}, {held[1]}); "
-                                 "train into another folder")
+        info: dict[str, Any] = {"format": FORMAT, "kind": kind, "settings": asdict(settings),
+                                "dataset": str(root.resolve()), "dataset_episodes": content, "status": "training"}
+        if overwrite:
+            for name in (CHECKPOINT, KLR_FILE, SPLIT_FILE, MODEL_FILE):  # the weights first
+                (out / name).unlink(missing_ok=True)
+        _check_resumable(out, info)
         _write_json(out / MODEL_FILE, info)
         trainer = _train_klr if kind == "klr" else partial(_train_network, kind)
-        result, dataset = trainer(root, out, settings, progress)
+        try:
+            result, dataset = trainer(root, out, settings, progress)
+        except (TrainingFailed, ValueError) as failure:  # never left as a training to resume
+            losses = failure.losses if isinstance(failure, TrainingFailed) else []
+            info.update(status="failed", reason=str(failure), result={"losses": losses})
+            _write_json(out / MODEL_FILE, info)
+            if isinstance(failure, TrainingFailed):
+                raise TrainingFailed(f"{out}: training failed: {failure} (a lower learning rate or a larger Adam "
+                                     "epsilon may help; train again with --overwrite)", losses) from None
+            raise
         with atomic_path(out / SPLIT_FILE) as tmp:
             dataset.save_split(tmp)
         info.update(status="trained", result=result)

@@ -3,7 +3,8 @@ paper's optimiser settings as defaults, seeded, with checkpoints that resume.
 
 Zhao et al.: Adam (lr 1e-4, betas 0.9 / 0.999, eps 1e-3), batch 32, 30 epochs, categorical
 cross-entropy, no learning-rate decay. Checkpoints are plain state dicts (model, optimiser, epoch,
-RNG state) written atomically and loaded with ``torch.load(weights_only=True)``.
+RNG state) written atomically and loaded with ``torch.load(weights_only=True)``. A loss or a weight
+that is not finite stops the training (:class:`TrainingFailed`); its epoch is never checkpointed.
 """
 
 from __future__ import annotations
@@ -15,13 +16,26 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from tactile_data.atomic import atomic_path
+from tactile_data.errors import described
+from tactile_data.progress import progress_bar
 
-__all__ = ["TrainConfig", "predict", "train"]
+__all__ = ["TrainConfig", "TrainingFailed", "predict", "train"]
 
 CHECKPOINT = "checkpoint.pt"
+
+
+class TrainingFailed(RuntimeError):
+    """The training diverged: a loss or a weight is not finite.
+
+    Attributes:
+        losses: The mean loss of each epoch completed before it.
+    """
+
+    def __init__(self, message: str, losses: list[float]) -> None:
+        super().__init__(message)
+        self.losses = losses
 
 
 @dataclass(frozen=True)
@@ -50,6 +64,10 @@ def train(model: nn.Module, dataset: torch.utils.data.Dataset, out: str | Path, 
     ``out/checkpoint.pt`` when it is there (the epochs done are not run again).
 
     The checkpoint is written after every epoch (atomically: a kill leaves the previous one).
+
+    Raises:
+        TrainingFailed: A loss or a weight became non-finite (the checkpoint keeps the last good epoch).
+        ValueError: The checkpoint cannot be resumed from.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -65,23 +83,26 @@ def train(model: nn.Module, dataset: torch.utils.data.Dataset, out: str | Path, 
             optimiser.load_state_dict(state["optimiser"])
             start, losses = int(state["epoch"]), [float(x) for x in state["losses"]]
         except Exception as error:  # noqa: BLE001 - one line naming the file, whatever is wrong with it
-            first = str(error).strip().splitlines()[0] if str(error).strip() else ""
-            raise ValueError(f"{out / CHECKPOINT}: cannot resume from it ({type(error).__name__}: {first}); "
+            raise ValueError(f"{out / CHECKPOINT}: cannot resume from it ({described(error)}); "
                              "remove it to start afresh") from None
     for epoch in range(start, config.epochs):
         if hasattr(dataset, "set_epoch"):
             dataset.set_epoch(epoch)
         model.train()
         total, count = 0.0, 0
-        batches = tqdm(_loader(dataset, config, True, epoch), desc=f"epoch {epoch + 1}/{config.epochs}",
-                       unit="batch", disable=not progress, leave=False)
-        for batch in batches:
+        batches = progress_bar(_loader(dataset, config, True, epoch), desc=f"epoch {epoch + 1}/{config.epochs}",
+                               unit="batch", enabled=progress, leave=False)
+        for number, batch in enumerate(batches, 1):
             x, y = batch[key].to(config.device), batch["label"].to(config.device)
             loss = nn.functional.cross_entropy(model(x), y)
+            if not torch.isfinite(loss):
+                raise TrainingFailed(f"the loss became {loss.item()} in epoch {epoch + 1} (batch {number})", losses)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             total, count = total + loss.item() * len(y), count + len(y)
+        if not all(torch.isfinite(p).all() for p in model.parameters()):
+            raise TrainingFailed(f"the weights became non-finite in epoch {epoch + 1}", losses)
         losses.append(total / max(count, 1))
         with atomic_path(out / CHECKPOINT) as tmp:  # fsynced, renamed: a kill keeps the previous epoch's
             torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(), "epoch": epoch + 1,
@@ -95,8 +116,8 @@ def predict(model: nn.Module, dataset: torch.utils.data.Dataset, *, key: str = "
     """The labels of ``dataset`` and ``model``'s probability of label 1 (stable) for each item, in order."""
     model.to(config.device).eval()
     labels, stable = [], []
-    for batch in tqdm(_loader(dataset, config, False, 0), desc="predict", unit="batch", disable=not progress,
-                      leave=False):
+    for batch in progress_bar(_loader(dataset, config, False, 0), desc="predict", unit="batch", enabled=progress,
+                              leave=False):
         labels.append(batch["label"].numpy())
         stable.append(torch.softmax(model(batch[key].to(config.device)), dim=1)[:, 1].cpu().numpy())
     if not labels:

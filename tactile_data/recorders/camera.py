@@ -69,15 +69,18 @@ class CameraSource(Source):
         super().__init__(f"tactip_{k}", clock)
         self.sink, self.spec = sink, spec
         self._cap: Any = None
+        self._replay = False
         self.replay_start_ns: int | None = None  # monotonic ns at which a replayed file's frame 0 was due
         self.fps = 0.0
 
-    def record(self) -> None:
-        self._cap, replay = open_camera(self.spec)
+    def open(self) -> None:
+        self._cap, self._replay = open_camera(self.spec)
         self.fps = float(self._cap.get(cv2.CAP_PROP_FPS)) or 30.0
+
+    def record(self) -> None:
         index = 0
         while not self.stopping:
-            if replay:
+            if self._replay:
                 if self.replay_start_ns is None:
                     self.replay_start_ns = time.monotonic_ns()
                 if not self._wait_until(self.replay_start_ns + round(index * 1e9 / self.fps)):
@@ -85,7 +88,7 @@ class CameraSource(Source):
             ok, frame = self._cap.read()
             t_ns = self.clock.now()
             if not ok:
-                if replay:
+                if self._replay:
                     self.finished = True
                     return
                 raise OSError(f"{self.spec}: the camera stopped delivering frames")
@@ -101,9 +104,13 @@ class CameraSource(Source):
             time.sleep(min(left / 1e9, 0.05))
         return True
 
+    def release(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
     def close(self) -> None:
         try:
             self.sink.close()
         finally:
-            if self._cap is not None:
-                self._cap.release()
+            self.release()

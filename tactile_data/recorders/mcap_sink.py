@@ -2,11 +2,14 @@
 the trial folder, in the episode format of CONTRACT §4.
 
 The sources only hand their samples over (a deque append: they never wait on the file). A writer
-thread of its own turns them into messages every :data:`FLUSH_S` (the IMU's bytes into
+thread of its own turns them into messages at least every :data:`FLUSH_S` (the IMU's bytes into
 ``sensor_msgs/Imu`` cycles, timed as ``convert`` times ``imu.bin`` through its arrival log),
-holds them :data:`REORDER_S` so that they go out in time order, and writes them as whole chunks,
-fsynced. A killed recorder leaves a file whose whole chunks ``convert`` reads (at most the last
-second lost); a clean stop writes the summary, then the episode's phases, info and metadata.
+holds them a little (:data:`REORDER_S`, and an IMU cycle until the next one begins, at most
+:data:`MAX_HOLD_S`) so that they go out in time order, and writes those older than that as whole
+chunks, fsynced: a killed recorder loses at most the hold, the cadence and one write (well under
+the second of CONTRACT §7; a message made after later ones were written goes into the next chunk).
+``convert`` reads the whole chunks of a killed recording; a clean stop writes the summary, then
+rewrites the file with the episode's phases, info and metadata.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import threading
+import time
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -22,20 +26,29 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.converters.witmotion_binary import cycle_starts, parse_imu_bin
-from tactile_data.converters.witmotion_packets import PACKET_SIZE
+from tactile_data.converters.witmotion_packets import (
+    ANGLES,
+    LINEAR_ACCELERATION,
+    PACKET_SIZE,
+    TEMPERATURE,
+    encode_imu_bin,
+)
 from tactile_data.converters.witmotion_samples import ImuError
 from tactile_data.episode import Episode
 from tactile_data.formats.mcap_episode import McapEpisodeWriter, rewrite_mcap_episode
 from tactile_data.frames import ensure_huffman_tables
-from tactile_data.recorders.source import HostClock
+from tactile_data.opencv import cv2
+from tactile_data.recorders.source import HostClock, failure_line
 from tactile_data.ros.messages import Message, frame_message
+from tactile_data.ros.typestore import typestore
 from tactile_data.streams import DISPLACEMENT, IMU, camera_stream
 
-__all__ = ["FLUSH_S", "McapSink", "REORDER_S"]
+__all__ = ["FLUSH_S", "MAX_HOLD_S", "McapSink", "REORDER_S"]
 
-FLUSH_S = 0.25  # how often messages are made and whole chunks written
+FLUSH_S = 0.25  # the longest time between two writes of whole chunks
 MAX_GARBAGE = 4096  # bytes kept while none holds a WitMotion packet
-REORDER_S = 0.5  # how long messages wait for earlier ones (an IMU cycle is made once the next one begins)
+REORDER_S = 0.1  # how long messages wait for other sources' earlier ones (a stamp taken, not yet handed over)
+MAX_HOLD_S = 0.25  # the longest hold: a slow IMU's cycle, made once the next begins, goes out late instead
 
 
 class _Stream:
@@ -130,14 +143,32 @@ class _Imu(_Stream):
         """Nothing: bytes without a cycle make no message."""
 
 
+def _warm_up() -> None:
+    """Makes and serialises a message of each stream now, before the trial starts: the first write
+    would otherwise load the message types and have rosbags build their serialisers (0.5 s, a
+    second under load, with every sample of the trial waiting)."""
+    imu, displacement, frames = _Imu(), _Displacement(), _Frames(0)
+    values = dict.fromkeys((*LINEAR_ACCELERATION, *ANGLES, TEMPERATURE), 0.0)
+    data, _ = encode_imu_bin(pd.DataFrame({"t_ns": [0, 10_000_000, 20_000_000], **values}))
+    imu.add(data[:PACKET_SIZE], 1)
+    imu.add(data[PACKET_SIZE:], 2)
+    displacement.add(0, 50.0)
+    frames.add(0, 0, cv2.imencode(".jpg", np.zeros((8, 8), np.uint8))[1].tobytes(), 30.0)
+    store = typestore()
+    for stream in (imu, displacement, frames):
+        for message in stream.messages(final=True):
+            store.serialize_cdr(message.data, message.type)
+
+
 class McapSink:
-    """One trial's MCAP episode, written live (see the module docstring)."""
+    """One trial's MCAP episode, written live (see the module docstring); the file is created by
+    :meth:`start`."""
 
     def __init__(self, path: Path, clock: HostClock, *, imu_rate_hz: float | None = None) -> None:
+        _warm_up()
         self.path, self.clock = path, clock
-        # an IMU cycle is made once the next one begins: a slow IMU's are held longer
-        self.hold_ns = round(max(REORDER_S, 2 / imu_rate_hz + FLUSH_S if imu_rate_hz else 0.0) * 1e9)
-        self._writer = McapEpisodeWriter(path, live=True)
+        self.hold_ns = round(min(MAX_HOLD_S, REORDER_S + (2 / imu_rate_hz if imu_rate_hz else 0.0)) * 1e9)
+        self._writer: McapEpisodeWriter | None = None
         self._streams: list[_Stream] = []
         self._held: list[tuple[int, int, Message]] = []  # (time, arrival, message): a heap
         self._count = itertools.count()
@@ -146,7 +177,15 @@ class McapSink:
         self._thread = threading.Thread(target=self._run, name="record mcap", daemon=True)
 
     def start(self) -> None:
-        """Starts the writer thread (before the sources)."""
+        """Creates the file and starts the writer thread (before the sources).
+
+        Raises:
+            OSError: The file cannot be created (one line naming it).
+        """
+        try:
+            self._writer = McapEpisodeWriter(self.path, live=True)
+        except OSError as error:
+            raise OSError(failure_line(error, self.path)) from None
         self._thread.start()
 
     def frames(self, k: int) -> _Frames:
@@ -164,10 +203,12 @@ class McapSink:
 
     def _run(self) -> None:
         try:
-            while not self._done.wait(FLUSH_S):
+            written = time.monotonic()
+            while not self._done.wait(max(0.0, written + FLUSH_S - time.monotonic())):
+                written = time.monotonic()  # the cadence counts from each write's start, not its end
                 self._write(self.clock.now() - self.hold_ns)
         except Exception as error:  # noqa: BLE001 - every source's data goes here: reported at the stop
-            self.failure = f"{self.path}: {str(error).strip().splitlines()[0] if str(error).strip() else error!r}"
+            self.failure = failure_line(error, self.path)
             while not self._done.wait(FLUSH_S):  # nothing more can be written: samples are not held
                 for stream in self._streams:
                     stream.lost += len(stream._taken())
@@ -182,6 +223,7 @@ class McapSink:
         while self._held and (until_ns is None or self._held[0][0] <= until_ns):
             due.append(heapq.heappop(self._held)[2])
         if due:
+            assert self._writer is not None
             self._writer.write_all(due)
             self._writer.flush()
 
@@ -199,7 +241,9 @@ class McapSink:
             raise OSError(f"{self.failure}; {lost} samples that came later were not kept" if lost else self.failure)
         try:
             self._write(None, final=True)
+            assert self._writer is not None
             self._writer.finish(episode)
         except OSError as error:
-            raise OSError(f"{self.path}: {error.strerror or error}") from None
+            raise OSError(failure_line(error, self.path)) from None
         rewrite_mcap_episode(self.path, episode)
+

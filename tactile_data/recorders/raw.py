@@ -15,9 +15,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from tactile_data.opencv import cv2
+from tactile_data.opencv import cv2, imdecode
 from tactile_data.recorders.journal import Journal
 
 __all__ = ["CLUSTER_MS", "MatroskaMjpeg", "RawDisplacement", "RawFrames", "RawImu", "pyav"]
@@ -83,34 +81,39 @@ class MatroskaMjpeg:
 
 
 def _size(jpeg: bytes) -> tuple[int, int]:
-    image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_UNCHANGED)
+    image = imdecode(jpeg, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise ValueError("the camera's first frame is not a JPEG image")
     return image.shape[1], image.shape[0]
 
 
 class RawFrames:
-    """Camera ``k``'s frames: ``tactip_<k>.mkv`` and its frame log."""
+    """Camera ``k``'s frames: ``tactip_<k>.mkv`` and its frame log, which appear with the first frame."""
 
     def __init__(self, folder: Path, k: int) -> None:
         pyav()  # imported now, not while frames are due
         self.video_path = folder / f"tactip_{k}.mkv"
-        self.log = Journal(folder / f"tactip_{k}.frames.csv", b"frame,t_ns\n")
+        self.log_path = folder / f"tactip_{k}.frames.csv"
+        self.log: Journal | None = None
         self._video: MatroskaMjpeg | None = None
         self._pending: list[bytes] = []  # frame log rows of frames not yet in the file
 
     def add(self, index: int, t_ns: int, jpeg: bytes, fps: float) -> None:
-        if self._video is None:
-            self._video = MatroskaMjpeg(self.video_path, *_size(jpeg), fps)
+        video, log = self._video, self.log
+        if video is None or log is None:
+            log = self.log = Journal(self.log_path, b"frame,t_ns\n")
+            video = self._video = MatroskaMjpeg(self.video_path, *_size(jpeg), fps)
         self._pending.append(f"{index},{t_ns}\n".encode())
-        if self._video.write(jpeg, t_ns):  # a cluster went to the file: the frames before this one
-            if self.log.due:  # the video on disk before its log: the log never runs ahead of it
-                self._video.journal.sync()
-            self.log.append(b"".join(self._pending[:-1]))
-            self.log.sync_if_due()
+        if video.write(jpeg, t_ns):  # a cluster went to the file: the frames before this one
+            if log.due:  # the video on disk before its log: the log never runs ahead of it
+                video.journal.sync()
+            log.append(b"".join(self._pending[:-1]))
+            log.sync_if_due()
             self._pending = self._pending[-1:]
 
     def close(self) -> None:
+        if self.log is None:
+            return
         try:
             if self._video is not None:
                 self._video.close()  # the last cluster: every pending frame is in the file

@@ -23,12 +23,14 @@ __all__ = [
 
 READ_TIMEOUT_S = 0.05  # how often a quiet port looks whether it should stop
 COMMAND_GAP_S = 0.1  # the IMU's pause between configuration commands
+SETTLE_S = 0.02  # how long a driver may take to push bytes that waited into the queue once it is flushed
 # WitMotion's return rates (register 0x03, RRATE) and output content bits (register 0x02, RSW).
 RATE_CODES = {0.2: 0x01, 0.5: 0x02, 1: 0x03, 2: 0x04, 5: 0x05, 10: 0x06, 20: 0x07, 50: 0x08, 100: 0x09, 200: 0x0B}
 CONTENT_BITS = {TIME: 0, ACCEL: 1, GYRO: 2, ANGLE: 3, MAG: 4, QUAT: 9}
 UNLOCK = bytes.fromhex("FFAA6988B5")
 # A displacement line: a number in mm, optionally followed by "mm"; a regex of one group replaces it.
 DEFAULT_LINE = r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(?:mm)?\s*$"
+LINE_END = re.compile(rb"[\r\n]")
 
 
 class ImuSink(Protocol):
@@ -98,11 +100,15 @@ class _SerialSource(Source):
         self.port, self.baud, self._sink = port, baud, sink
         self._serial: Any = None
 
+    def open(self) -> None:
+        self._serial = open_port(self.port, self.baud)
+        self.prepare(self._serial)
+
     def record(self) -> None:
         import serial
 
-        self._serial = open_port(self.port, self.baud)
-        self.prepare(self._serial)
+        self._discard_waiting()
+        self.started(self.clock.now())
         while not self.stopping:
             try:
                 data = self._serial.read(max(1, self._serial.in_waiting))
@@ -113,9 +119,19 @@ class _SerialSource(Source):
             else:  # a quiet port: what came before it still reaches the disk within the second
                 self.idle()
 
+    def _discard_waiting(self) -> None:
+        """Drops the bytes that waited for the trial to start (they have no arrival time): the
+        kernel's queue, and what the driver's own buffers (a pty's, a USB adapter's) push into it
+        just after, so that they are not timed as if they came at the first read."""
+        self._serial.reset_input_buffer()
+        time.sleep(SETTLE_S)
+        self._serial.reset_input_buffer()
+
     def prepare(self, port: Any) -> None:
-        """Called once the port is open, before reading; drops what waited for the port to open."""
-        port.reset_input_buffer()
+        """Called once the port is open, before the trial starts."""
+
+    def started(self, t_ns: int) -> None:
+        """Called when reading begins (every byte read arrived after ``t_ns``)."""
 
     def received(self, data: bytes, t_ns: int) -> None:
         raise NotImplementedError
@@ -124,10 +140,14 @@ class _SerialSource(Source):
         """Called when a read found nothing."""
         self._sink.idle()
 
+    def release(self) -> None:
+        if self._serial is not None:
+            self._serial.close()
+            self._serial = None
+
     def close(self) -> None:
         try:
-            if self._serial is not None:
-                self._serial.close()
+            self.release()
         finally:
             self._sink.close()
 
@@ -171,11 +191,10 @@ class WitMotionSource(_SerialSource):
         self.bytes = 0
 
     def prepare(self, port: Any) -> None:
-        for command in self.commands:
+        for command in self.commands:  # before the trial starts: the IMU's first samples are recorded
             port.write(command)
             port.flush()
             time.sleep(COMMAND_GAP_S)
-        port.reset_input_buffer()  # bytes that waited for the port to open have no arrival time
 
     def received(self, data: bytes, t_ns: int) -> None:
         self.sink.add(data, t_ns)
@@ -208,8 +227,12 @@ def parse_line(line: bytes, pattern: re.Pattern[str]) -> float | None:
 
 
 class DisplacementSource(_SerialSource):
-    """The displacement sensor: one reading per line, stamped when its newline arrives, handed to
-    ``sink``; lines that are not readings are counted as dropped."""
+    """The displacement sensor: one reading per line, handed to ``sink``. A line is a reading only
+    when it arrived whole after a line end: the bytes before the first line end (reading began
+    inside a line) and a run longer than :data:`MAX_LINE` are no reading (the second counted as
+    dropped, as are lines that do not parse). A read holding several lines times each line end by
+    its byte position between this read's arrival and the previous one's, as ``convert`` times
+    the IMU's cycles through ``imu.bin.times.csv``."""
 
     MAX_LINE = 256  # a longer run without a newline is not a reading
 
@@ -221,16 +244,35 @@ class DisplacementSource(_SerialSource):
         if self.pattern.groups < 1:
             raise ValueError(f"the displacement line pattern {line!r} needs a group around the number")
         self._partial = b""
+        self._in_step = False  # a line end was seen since reading began or a run was cut
+        self._arrival: tuple[int, int] | None = None  # (offset of the last byte read, its arrival) so far
+        self._size = 0  # bytes read so far
+
+    def started(self, t_ns: int) -> None:
+        self._arrival = (self._size - 1, t_ns)
 
     def received(self, data: bytes, t_ns: int) -> None:
-        *lines, self._partial = (self._partial + data).replace(b"\r", b"\n").split(b"\n")  # CR, LF or CRLF
-        if len(self._partial) > self.MAX_LINE:
-            self._partial = b""
+        buffer, first = self._partial + data, self._size - len(self._partial)  # buffer[0]'s offset
+        before, then = self._arrival or (self._size - 1, t_ns)  # no earlier arrival: all at this one
+        last = self._size + len(data) - 1
+        begin = 0
+        for end in (match.start() for match in LINE_END.finditer(buffer)):  # CR, LF or CRLF
+            at = then + (t_ns - then) * (first + end - before) // (last - before)
+            self._line(buffer[begin:end], at)
+            begin = end + 1
+        self._partial = buffer[begin:]
+        self._size, self._arrival = last + 1, (last, t_ns)
+        if len(self._partial) > self.MAX_LINE:  # no reading, however it ends
+            self._partial, self._in_step = b"", False
             self.stats.dropped += 1
-        for line in lines:
-            value = parse_line(line, self.pattern)
-            if value is None:
-                self.stats.dropped += bool(line.strip())
-                continue
-            self.sink.add(t_ns, value)
-            self.stats.stored(t_ns)
+
+    def _line(self, line: bytes, t_ns: int) -> None:
+        whole, self._in_step = self._in_step, True
+        if not whole or not line.strip():
+            return
+        value = parse_line(line, self.pattern) if len(line) <= self.MAX_LINE else None
+        if value is None:
+            self.stats.dropped += 1
+            return
+        self.sink.add(t_ns, value)
+        self.stats.stored(t_ns)

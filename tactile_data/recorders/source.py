@@ -6,8 +6,11 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
-__all__ = ["HostClock", "Source", "SourceStats"]
+from tactile_data.errors import reason
+
+__all__ = ["HostClock", "Source", "SourceStats", "failure_line"]
 
 
 @dataclass(frozen=True)
@@ -47,16 +50,22 @@ class SourceStats:
             self.last_ns = t_ns
 
 
-def _line(error: Exception) -> str:
-    text = str(error).strip()
-    return text.splitlines()[0] if text else type(error).__name__
+def failure_line(error: BaseException, path: Path | None = None) -> str:
+    """What failed, in one line naming the file (the error's, else ``path``) once: an OS error
+    as its reason, without the errno prefix."""
+    if isinstance(error, OSError) and error.strerror:
+        where, text = error.filename or path, str(error.strerror)
+    else:
+        where, text = path, reason(error)
+    return f"{where}: {text}" if where is not None and not text.startswith(str(where)) else text
 
 
 class Source(threading.Thread):
     """A source recording in its own thread until :meth:`stop`; :meth:`record` is its loop.
 
-    An exception in the loop ends this source only: it becomes :attr:`failure` (one line), the
-    files are closed with what they hold, and the other sources go on.
+    Its device is opened by :meth:`open`, before the trial's folder is made (a device that cannot
+    be opened creates nothing). An exception in the loop ends this source only: it becomes
+    :attr:`failure` (one line), the files are closed with what they hold, and the other sources go on.
     """
 
     # Whether a stored sample's time is the stamp this source took (frames, readings); the IMU's
@@ -84,17 +93,28 @@ class Source(threading.Thread):
         try:
             self.record()
         except Exception as error:  # noqa: BLE001 - reported on the status line and at the end
-            self.failure = _line(error)
+            self.failure = failure_line(error)
         try:
             self.close()
         except Exception as error:  # noqa: BLE001 - closing after a full disk fails again: the first cause stays
-            self.failure = self.failure or _line(error)
+            self.failure = self.failure or failure_line(error)
+
+    def open(self) -> None:
+        """Opens the device (in the caller's thread, before :meth:`start`).
+
+        Raises:
+            OSError: It cannot be opened (one line naming it).
+        """
 
     def record(self) -> None:
         raise NotImplementedError
 
+    def release(self) -> None:
+        """Closes the device (again: nothing); for a source that never started, too."""
+
     def close(self) -> None:
         """Closes the source's files and device (called once the loop has ended)."""
+        self.release()
 
     def status(self, elapsed_s: float, *, average: bool = False) -> str:
         """``imu 100.0/s, 2 dropped`` (and ``FAILED: ...`` once it failed): the rate since the

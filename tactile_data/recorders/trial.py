@@ -5,6 +5,7 @@ phase marks and the stop.
 once every source has stopped and closed its files cleanly (a signal, a crash or a kill leaves it
 true: ``convert`` then keeps what decodes and says so). It also keeps the recording's clock (the
 monotonic reading and epoch time it was mapped to) and what each source was and how it ended.
+Every device is opened before the trial's folder is made: one that cannot be opened creates nothing.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from tactile_data.recorders.serial_sources import (
     WitMotionSource,
     configuration,
 )
-from tactile_data.recorders.source import HostClock, Source
+from tactile_data.recorders.source import HostClock, Source, failure_line
 
 __all__ = ["FORMATS", "Port", "RecordError", "TrialRecorder", "TrialSetup", "parse_port"]
 
@@ -94,7 +95,10 @@ class TrialSetup:
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.trial):
             raise RecordError(f"--trial {self.trial!r}: a trial name is letters, digits, '_', '-' and '.'")
         if not (self.cameras or self.imu or self.displacement):
-            raise RecordError("nothing to record: give --camera, --imu or --displacement")
+            raise RecordError("nothing to record: give --camera, with --imu and --displacement as the trial has them")
+        if not self.cameras:  # whatever record writes, convert reads: an exo trial has tactip_0
+            raise RecordError("--camera is needed: every trial has its tactile camera (convert refuses one without "
+                              "tactip_0)")
         if self.label not in (None, *LABELS):
             raise RecordError(f"--label {self.label!r}: stable or unstable")
         if self.imu is not None and self.configure_imu:
@@ -120,6 +124,9 @@ class TrialSetup:
             if not camera.isdigit() and not (path.is_file() or path.is_char_device()):
                 raise RecordError(f"--camera {camera}: not a camera device or a video file (a FIFO or folder "
                                   "is never read)")
+        above = next(path for path in (self.session, *self.session.parents) if path.exists())
+        if not above.is_dir():
+            raise RecordError(f"{above}: not a folder (SESSION is the folder that trials are recorded into)")
         if (self.session / self.trial).exists():
             raise RecordError(f"{self.session / self.trial}: exists (a recorded trial is never replaced: "
                               "choose another --trial)")
@@ -127,7 +134,8 @@ class TrialSetup:
 
 @dataclass
 class TrialRecorder:
-    """Records one trial (see the module docstring): :meth:`start`, :meth:`mark`, :meth:`stop`."""
+    """Records one trial (see the module docstring): :meth:`open` (else :meth:`start` opens), :meth:`start`,
+    :meth:`mark`, :meth:`stop`."""
 
     setup: TrialSetup
     folder: Path = field(init=False)
@@ -140,41 +148,89 @@ class TrialRecorder:
     episode: Episode | None = field(init=False, default=None)  # --format mcap: what the file says
     _switch_interval: float = field(init=False, default=0.005)
 
-    def start(self) -> None:
-        """Creates the trial folder and ``trial.json`` (interrupted), then starts every source.
+    def open(self) -> None:
+        """Checks the setup and opens every device (an IMU is configured): nothing is created yet,
+        and a device that cannot be opened creates nothing.
 
         Raises:
-            RecordError: The setup cannot record, or the trial folder exists (made by another run).
+            RecordError: The setup cannot record, or a device cannot be opened.
         """
-        setup = self.setup
-        setup.check()
-        self.folder = setup.session / setup.trial
-        setup.session.mkdir(parents=True, exist_ok=True)
+        self.setup.check()
+        self.folder = self.setup.session / self.setup.trial
+        self.clock = HostClock.start()
         try:
-            self.folder.mkdir()  # atomic: of two recorders of one trial, one gets it
-        except FileExistsError:
-            raise RecordError(f"{self.folder}: exists (another recorder made it)") from None
-        try:
-            self.clock = HostClock.start()
             self.sources = self._sources()
+            self._open()
+        except OSError as error:
+            raise RecordError(failure_line(error)) from None
+
+    def start(self) -> None:
+        """Opens every device (unless :meth:`open` did), then creates the trial folder and
+        ``trial.json`` (interrupted) and starts every source.
+
+        Raises:
+            RecordError: The setup cannot record, a device cannot be opened, or the trial folder
+                cannot be made or exists (made by another run).
+        """
+        if not self.sources:
+            self.open()
+        try:
+            self._make_folder()
         except BaseException:
-            shutil.rmtree(self.folder)  # only the empty files just made: nothing was recorded
+            self.release()
             raise
-        self.started_ns = self.clock.now()
-        self.meta = {k: v for k, v in {"object": setup.object, "label": setup.label, "operator": setup.operator}.items()
-                     if v is not None}
-        self.meta.update(start_time_ns=self.started_ns, interrupted=True, recorder={
+        try:
+            self.started_ns = self.clock.now()
+            self.meta = self._first_meta()
+            self._write_meta()
+            if self.sink is not None:
+                self.sink.start()
+        except BaseException:
+            shutil.rmtree(self.folder)  # only what was just made: nothing was recorded
+            self.release()
+            raise
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        for source in self.sources:
+            source.start()
+
+    def _open(self) -> None:
+        """Opens every source's device (the ones opened are closed again when one fails)."""
+        try:
+            for source in self.sources:
+                source.open()
+        except BaseException:
+            self.release()
+            raise
+
+    def release(self) -> None:
+        """Closes the devices of a trial that does not start."""
+        for source in self.sources:
+            source.release()
+
+    def _make_folder(self) -> None:
+        session, folder = self.setup.session, self.folder
+        try:
+            session.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise RecordError(f"{session}: cannot make the session folder ({error.strerror or error})") from None
+        try:
+            folder.mkdir()  # atomic: of two recorders of one trial, one gets it
+        except FileExistsError:
+            raise RecordError(f"{folder}: exists (another recorder made it)") from None
+        except OSError as error:
+            raise RecordError(f"{folder}: cannot make the trial folder ({error.strerror or error})") from None
+
+    def _first_meta(self) -> dict[str, Any]:
+        setup = self.setup
+        meta: dict[str, Any] = {k: v for k, v in {"object": setup.object, "label": setup.label,
+                                                  "operator": setup.operator}.items() if v is not None}
+        meta.update(start_time_ns=self.started_ns, interrupted=True, recorder={
             "version": __version__, "clock": {"monotonic_ns": self.clock.monotonic_ns, "epoch_ns": self.clock.epoch_ns},
             "sources": self._described()})
         if setup.imu is not None:
-            self.meta["imu_rate_hz"] = setup.imu_rate_hz
-        self._write_meta()
-        self._switch_interval = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        if self.sink is not None:
-            self.sink.start()
-        for source in self.sources:
-            source.start()
+            meta["imu_rate_hz"] = setup.imu_rate_hz
+        return meta
 
     def _sources(self) -> list[Source]:
         setup, folder, clock = self.setup, self.folder, self.clock
@@ -208,8 +264,11 @@ class TrialRecorder:
         return described
 
     def _write_meta(self) -> None:
-        with atomic_path(self.folder / "trial.json") as tmp:
-            tmp.write_text(json.dumps(self.meta, indent=2) + "\n", encoding="utf-8")
+        self._write_json("trial.json", self.meta, indent=2)
+
+    def _write_json(self, name: str, value: Any, indent: int | None = None) -> None:
+        with atomic_path(self.folder / name) as tmp:
+            tmp.write_text(json.dumps(value, indent=indent) + "\n", encoding="utf-8")
 
     @property
     def elapsed_s(self) -> float:
@@ -236,7 +295,7 @@ class TrialRecorder:
     def stop(self, *, clean: bool = True) -> dict[str, str]:
         """Stops every source and waits for it to close its files; writes ``phases.json`` from
         the marks and the final ``trial.json`` (interrupted false when ``clean``). Returns the
-        failures: source -> one line."""
+        failures, each one line: source (or file) -> what failed."""
         with signals_deferred():  # a second Ctrl-C does not cut the files short
             for source in self.sources:
                 source.stop()
@@ -245,33 +304,58 @@ class TrialRecorder:
             failures = {s.source: s.failure for s in self.sources if s.failure}
             phases = self._phases()
             if phases:
-                with atomic_path(self.folder / "phases.json") as tmp:
-                    tmp.write_text(json.dumps(phases) + "\n", encoding="utf-8")
+                self._saved(failures, "phases.json", partial(self._write_json, "phases.json", phases))
             self.meta["recorder"]["ended"] = {s.source: s.failure or ("ended" if s.finished else "stopped")
                                               for s in self.sources}
             if self.sink is not None:  # the episode file complete before trial.json says so
-                self.meta["interrupted"] = not clean
-                self.episode = Episode(self.setup.trial, "exo", object=self.setup.object, label=self.meta.get("label"),
-                                       meta=dict(self.meta), phases={p: (a, b) for p, (a, b) in phases.items()},
-                                       phases_method="manual" if phases else None)
-                try:
-                    self.sink.finish(self.episode)
-                except (OSError, ValueError) as error:
-                    failures["mcap"] = self.meta["recorder"]["ended"]["mcap"] = str(error)
-                    clean = False
+                clean = self._finish_episode(phases, failures, clean=clean)
             self.meta["interrupted"] = not clean
-            self._write_meta()
+            if not self._saved(failures, "trial.json", self._write_meta):
+                failures["trial.json"] += " (it still says the trial was interrupted)"
             sys.setswitchinterval(self._switch_interval)
-        return failures
+        return self._explained(failures)
 
-    def set_label(self, label: str) -> None:
-        """Sets the label of a stopped trial (asked at the end)."""
+    def _finish_episode(self, phases: dict[str, list[int]], failures: dict[str, str], *, clean: bool) -> bool:
+        """Completes the episode file; tells whether the trial is still clean."""
+        assert self.sink is not None
+        self.meta["interrupted"] = not clean
+        self.episode = Episode(self.setup.trial, "exo", object=self.setup.object, label=self.meta.get("label"),
+                               meta=dict(self.meta), phases={p: (a, b) for p, (a, b) in phases.items()},
+                               phases_method="manual" if phases else None)
+        try:
+            self.sink.finish(self.episode)
+        except (OSError, ValueError) as error:
+            failures["mcap"] = self.meta["recorder"]["ended"]["mcap"] = failure_line(error)
+            return False
+        return clean
+
+    @staticmethod
+    def _saved(failures: dict[str, str], name: str, write: Callable[[], None]) -> bool:
+        """Runs ``write``; a failure (a full disk) goes into ``failures`` under ``name``."""
+        try:
+            write()
+        except (OSError, ValueError) as error:  # a full disk; an episode file that no longer reads
+            failures[name] = failure_line(error)
+            return False
+        return True
+
+    def _explained(self, failures: dict[str, str]) -> dict[str, str]:
+        """A source's failure says whether the other sources recorded on (into files that took them)."""
+        recording = [s.source for s in self.sources if not s.failure]
+        on = " (the other sources recorded on)" if recording and "mcap" not in failures else ""
+        names = {s.source for s in self.sources}
+        return {name: text + on if name in names else text for name, text in failures.items()}
+
+    def set_label(self, label: str) -> dict[str, str]:
+        """Sets the label of a stopped trial (asked at the end); returns the failures (file -> one line)."""
         self.meta["label"] = label
+        failures: dict[str, str] = {}
         if self.sink is not None and self.episode is not None and not self.meta["interrupted"]:
             self.episode.label = label
             self.episode.meta["label"] = label
-            rewrite_mcap_episode(self.sink.path, self.episode)
-        self._write_meta()
+            self._saved(failures, "mcap", partial(rewrite_mcap_episode, self.sink.path, self.episode))
+        self._saved(failures, "trial.json", self._write_meta)
+        return failures
 
     def _phases(self) -> dict[str, list[int]]:
         """The marked phases: approach from its mark (else the start) to the grasp mark, grasp

@@ -43,6 +43,9 @@ __all__ = [
 GRIPPER_JOINT = "gripper_opening"
 XYZ = ("x", "y", "z")
 JOINT_FIELDS = ("position", "velocity", "effort")
+IMU_VECTORS = (("orientation", "xyzw"), ("angular_velocity", XYZ), ("linear_acceleration", XYZ))
+IMU_COLUMNS = ("t_ns", *(f"{prefix}_{axis}" for prefix, axes in IMU_VECTORS for axis in axes),
+               *(f"angle_{axis}_deg" for axis in XYZ), *(f"magnetic_{axis}" for axis in XYZ), "temperature_c")
 EPISODE_FRAME_ID = "episode_info"
 
 
@@ -169,8 +172,8 @@ def _imu_from_messages(stream: str, messages: dict[str, list[Any]], sequences: d
             row[f"angle_{axis}_deg"] = float(msg.angle_deg[i])
             row[f"magnetic_{axis}"] = float(msg.magnetic_counts[i])
         row["temperature_c"] = float(msg.temperature_c)
-    df = pd.DataFrame(rows)
-    df["t_ns"] = df["t_ns"].astype(np.int64)
+    df = pd.DataFrame(rows, columns=list(IMU_COLUMNS)).astype({c: float for c in IMU_COLUMNS[1:]})
+    df["t_ns"] = df["t_ns"].astype(np.int64)  # no message: an empty table of the stream's columns
     return _frame_id_of(imu, df)
 
 

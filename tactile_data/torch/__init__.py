@@ -7,6 +7,7 @@ their transforms and splits.
 """
 
 from tactile_data.torch.base import EpisodeDataset
+from tactile_data.torch.cache import CacheError
 from tactile_data.torch.moments import MomentFeatureDataset, pad_moments
 from tactile_data.torch.sequences import TaxelSequenceDataset, resize_time
 from tactile_data.torch.splits import SplitSpec, assign_splits, load_split, save_split
@@ -14,6 +15,7 @@ from tactile_data.torch.transforms import Compose, Contrast, GaussianNoise, Norm
 from tactile_data.torch.triplets import TripletDataset, triplet_step
 
 __all__ = [
+    "CacheError",
     "Compose",
     "Contrast",
     "EpisodeDataset",

@@ -14,9 +14,10 @@ import torch
 from tactile_data.formats.parquet_dataset import Dataset, open_dataset
 from tactile_data.torch.splits import SPLITS, Split, SplitSpec, assign_splits, load_split, save_split
 
-__all__ = ["LABEL_VALUES", "EpisodeDataset"]
+__all__ = ["LABEL_VALUES", "NON_FINITE", "EpisodeDataset"]
 
 LABEL_VALUES = {"stable": 1, "unstable": 0}  # label 1 = stable, 0 = unstable
+NON_FINITE = "with non-finite taxel values"  # why an episode is left out (inf, or past the float range)
 SHOWN = 5  # episode ids a report names before "and N more"
 
 

@@ -5,17 +5,19 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
+import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from tactile_data.features import is_fingertip, moment_names, pad_moments
-from tactile_data.torch.base import LABEL_VALUES, EpisodeDataset
-from tactile_data.torch.cache import cache_folder
+from tactile_data.files import open_regular
+from tactile_data.progress import progress_bar
+from tactile_data.torch.base import LABEL_VALUES, NON_FINITE, EpisodeDataset
+from tactile_data.torch.cache import cache_folder, write_cache_file
 from tactile_data.torch.splits import Split, groups_of
 from tactile_data.torch.taxels import joint_names, joint_series, pad_grids
 
@@ -28,7 +30,7 @@ DEFAULT_JOINTS = {
     "robotiq": ("finger_1_joint_1", "finger_2_joint_1", "finger_middle_joint_1", "palm_finger_1_joint"),
     "barrett": ("bh_j11_joint", "bh_j12_joint", "bh_j22_joint", "bh_j32_joint"),
 }
-FORMAT = "1"
+FORMAT = "2"  # 2: episodes with non-finite features are left out
 
 
 class MomentFeatureDataset(EpisodeDataset):
@@ -59,6 +61,10 @@ class MomentFeatureDataset(EpisodeDataset):
         everything = self.dataset.episodes[self.dataset.episodes["label"].notna()].sort_values("episode_id")
         self._rows = {r["episode_id"]: r for r in everything[["episode_id", "source", "meta_json"]].to_dict("records")}
         ids, names, raw, dropped = self._features(everything["episode_id"].tolist(), joints, cache_dir, progress)
+        if not ids:
+            raise ValueError(f"{self.dataset.root}: none of its labelled episodes has moment features "
+                             f"({_reasons(dropped)}); moment features (klr's input) need taxel pads, as "
+                             "robotiq, barrett and taxel-csv datasets have")
         self.feature_names: list[str] = names
         splits = np.array([self.assignment.get(e) for e in ids], dtype=object)
         chosen = set(self.rows()["episode_id"])  # the split's labelled episodes (the others reported)
@@ -121,12 +127,11 @@ class MomentFeatureDataset(EpisodeDataset):
                 identity.update(f"{path}\0{stat and (stat.st_size, stat.st_mtime_ns)}\n".encode())
         cached = Path(cache_dir) if cache_dir is not None else cache_folder()
         path = cached / f"moments-v{FORMAT}-{identity.hexdigest()[:24]}.npz"
-        if path.exists():
-            with np.load(path, allow_pickle=False) as data:
-                return data["ids"].tolist(), data["names"].tolist(), data["values"], json.loads(str(data["dropped"]))
+        if path.exists() and (cached_features := _read_features(path)) is not None:
+            return cached_features
         ids, names, rows = [], None, []
         dropped: dict[str, list[str]] = {}
-        for episode_id in tqdm(episode_ids, desc="moment features", unit="episode", disable=not progress):
+        for episode_id in progress_bar(episode_ids, desc="moment features", unit="episode", enabled=progress):
             found = self._episode_features(episode_id, joints)
             if isinstance(found, str):
                 dropped.setdefault(found, []).append(episode_id)
@@ -139,12 +144,9 @@ class MomentFeatureDataset(EpisodeDataset):
             ids.append(episode_id)
             rows.append(found[1])
         values = np.array(rows, np.float64).reshape(len(rows), len(names or []))
-        cached.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".~{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as file:
-            np.savez(file, ids=np.array(ids, dtype=str), names=np.array(names or [], dtype=str), values=values,
-                     dropped=np.array(json.dumps(dropped)))
-        os.replace(tmp, path)
+        write_cache_file(path, lambda file: np.savez(
+            file, ids=np.array(ids, dtype=str), names=np.array(names or [], dtype=str), values=values,
+            dropped=np.array(json.dumps(dropped))))
         return ids, names or [], values, dropped
 
     def _episode_features(self, episode_id: str, joints: tuple[str, ...] | None) -> tuple[list[str], list[float]] | str:
@@ -162,9 +164,12 @@ class MomentFeatureDataset(EpisodeDataset):
         sample = max(0, int(np.searchsorted(times, at, "right")) - 1)  # the last sample at or before it
         names, values = [], []
         for pad in pads:
-            fingertip = is_fingertip(pad.name, meta)
+            fingertip, grid = is_fingertip(pad.name, meta), pad.values[sample]
+            if np.isinf(grid).any():  # NaN is a cell that does not exist
+                return NON_FINITE
             names += [f"{pad.name}.{m}" for m in moment_names(fingertip)]
-            values += pad_moments(pad.values[sample], 1 if fingertip else 0).tolist()
+            with np.errstate(all="ignore"):  # sums past the float range: left out below
+                values += pad_moments(grid, 1 if fingertip else 0).tolist()
         table = self.dataset.arrow("joints", episode_id)
         wanted = joints or DEFAULT_JOINTS.get(row["source"]) or tuple(joint_names(table))
         for joint in wanted:
@@ -174,4 +179,20 @@ class MomentFeatureDataset(EpisodeDataset):
             offsets = (series[0] - at).astype(np.float64)  # exact before the cast
             names.append(f"{joint}.position")
             values.append(float(np.interp(0.0, offsets, series[1])))
-        return names, values
+        return (names, values) if np.isfinite(values).all() else NON_FINITE
+
+
+def _read_features(path: Path) -> tuple[list[str], list[str], np.ndarray, dict[str, list[str]]] | None:
+    """The cached features of :meth:`MomentFeatureDataset._features`; ``None`` (with a warning
+    naming the file) when it is damaged, so that they are computed again."""
+    try:
+        with open_regular(path) as file, np.load(file, allow_pickle=False) as data:
+            return data["ids"].tolist(), data["names"].tolist(), data["values"], json.loads(str(data["dropped"]))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
+        warnings.warn(f"{path}: a damaged cache entry ({type(error).__name__}), computed again", stacklevel=4)
+        return None
+
+
+def _reasons(dropped: dict[str, list[str]]) -> str:
+    """Why episodes have no features, counted: ``"12 without taxels"``."""
+    return "; ".join(f"{len(ids)} {reason}" for reason, ids in dropped.items()) or "it has no labelled episodes"

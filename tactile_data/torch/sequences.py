@@ -10,10 +10,10 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 import torch
-from tqdm import tqdm
 
 from tactile_data.features import is_fingertip
-from tactile_data.torch.base import LABEL_VALUES, EpisodeDataset
+from tactile_data.progress import progress_bar
+from tactile_data.torch.base import LABEL_VALUES, NON_FINITE, EpisodeDataset
 from tactile_data.torch.splits import Split
 from tactile_data.torch.taxels import joint_series, pad_grids
 
@@ -69,8 +69,8 @@ class TaxelSequenceDataset(EpisodeDataset):
         sequences, labels = [], []
         rows = self.rows()
         columns = ["episode_id", "label", "source", "meta_json", "grasp_start_ns", "lift_start_ns"]
-        for row in tqdm(rows[columns].to_dict("records"), desc="taxel sequences", unit="episode",
-                        disable=not progress):
+        for row in progress_bar(rows[columns].to_dict("records"), desc="taxel sequences", unit="episode",
+                                enabled=progress):
             episode_id, label = row["episode_id"], row["label"]
             found = self._sequence(row)
             if isinstance(found, str):
@@ -119,7 +119,10 @@ class TaxelSequenceDataset(EpisodeDataset):
             exists = ~np.isnan(cells).all(axis=0)
             columns = pad.values.shape[2]
             names += [f"{pad.name}[{i // columns},{i % columns}]" for i in np.flatnonzero(exists)]
-            channels.append(np.nan_to_num(cells[inside][:, exists], nan=0.0).T)
+            chosen = cells[inside][:, exists]
+            if np.isinf(chosen).any():  # NaN is a cell that does not exist
+                return NON_FINITE
+            channels.append(np.where(np.isnan(chosen), 0.0, chosen).T)
         strains = STRAIN_JOINTS.get(row["source"], ())
         table = self.dataset.arrow("joints", episode_id) if strains else None
         for joint in strains:
@@ -131,4 +134,6 @@ class TaxelSequenceDataset(EpisodeDataset):
             channels.append(np.interp(at, (series[0] - times[0]).astype(np.float64), series[1])[None, :])
         if not channels:
             return "without fingertip taxels"
-        return names, resize_time(np.concatenate(channels, axis=0), self.length)
+        with np.errstate(all="ignore"):  # values past float32's range: left out below
+            sequence = resize_time(np.concatenate(channels, axis=0), self.length).astype(np.float32)
+        return (names, sequence) if np.isfinite(sequence).all() else NON_FINITE

@@ -24,6 +24,9 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
+from tactile_data.errors import reason
+from tactile_data.jsonfile import load_json_file
+
 __all__ = ["SPLITS", "SplitSpec", "assign_splits", "groups_of", "load_split", "save_split"]
 
 SPLITS = ("train", "val", "test")
@@ -63,6 +66,14 @@ class SplitSpec:
                              f"fold={self.fold}")
         if self.leave_out is not None and (self.by != "object" or self.folds is not None):
             raise ValueError("leave_out needs split_by='object' and no folds")
+
+    def __str__(self) -> str:
+        """The split in words, for messages: ``split by object, test fraction 0.2, seed 0``."""
+        held = (f"object {self.leave_out!r} left out" if self.leave_out is not None
+                else f"fold {self.fold} of {self.folds}" if self.folds is not None
+                else f"test fraction {self.test_fraction}")
+        val = f", val fraction {self.val_fraction}" if self.val_fraction else ""
+        return f"split by {self.by}, {held}{val}, seed {self.seed}"
 
 
 def groups_of(episodes: pd.DataFrame, by: str = "object") -> pd.Series:
@@ -131,15 +142,19 @@ def load_split(path: str | Path) -> tuple[SplitSpec, dict[str, Split], dict[str,
     """Reads a split written by :func:`save_split`: its spec, assignment and extra fields.
 
     Raises:
-        ValueError: The file is not a saved split.
+        ValueError: The file is not a saved split (a :class:`~tactile_data.errors.FileError`:
+            not a regular file, too large or deep, not JSON).
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = load_json_file(path)
+    except OSError as error:
+        raise ValueError(f"{path}: not a saved split ({reason(error)})") from None
+    try:
         spec = SplitSpec(**data.pop("spec"))
         assignment = data.pop("assignment")
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        raise ValueError(f"{path}: not a saved split ({error})") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as error:
+        raise ValueError(f"{path}: not a saved split ({reason(error)})") from None
     if not isinstance(assignment, dict) or not set(assignment.values()) <= set(SPLITS):
         raise ValueError(f"{path}: not a saved split (the assignment is not episode -> train/val/test)")
     return spec, assignment, data

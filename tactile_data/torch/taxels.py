@@ -31,7 +31,9 @@ def pad_grids(dataset: Dataset, episode_id: str) -> tuple[np.ndarray, list[PadGr
     order; a pad missing from some samples, or changing shape, is left out); ``None`` without one.
 
     Raises:
-        EpisodeFileError: The taxels file is truncated or corrupt.
+        EpisodeFileError: The taxels file is truncated, corrupt or not of its layout (a pad's
+            values that are not its rows x cols, a grid larger than a pad may have): the reader
+            checks it, so that no pad is read from another's cells.
     """
     table = dataset.arrow("taxels", episode_id)
     if table is None or not len(table):

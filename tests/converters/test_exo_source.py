@@ -5,17 +5,15 @@ from __future__ import annotations
 import itertools
 import os
 import shutil
-import signal
 import threading
 import time
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from faulttools import deadline
 from mcap.reader import make_reader
 
 from conftest import lines
@@ -43,20 +41,6 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def trial(session: Path, tmp_path: Path) -> Path:
     """A private copy of the trial that a test may damage."""
     return Path(shutil.copytree(session, tmp_path / "trial_000"))
-
-
-@contextmanager
-def deadline(seconds: int = 10) -> Iterator[None]:
-    """Fails instead of hanging should a FIFO be opened after all."""
-    def expire(*_: object) -> None:
-        raise TimeoutError("the converter opened a FIFO")
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 def convert(folder: Path) -> tuple[Episode, Path]:

@@ -58,9 +58,13 @@ def test_a_changed_card_is_found_and_convert_puts_it_back(dataset, episode):
     assert validate(locate(dataset)) == ["README.md: missing (the dataset card; run convert again)"]
 
 
-def test_hugging_face_datasets_reads_each_config(dataset):
-    datasets = pytest.importorskip("datasets")  # not a dependency: checked where it is installed
-    imu = datasets.load_dataset(str(dataset), "imu", split="train")
-    assert imu.num_rows == 100 and "t_ns" in imu.column_names
-    episodes = datasets.load_dataset(str(dataset), split="train")
-    assert sorted(episodes["episode_id"]) == ["trial_000", "trial_001"]
+def test_the_card_names_the_content_so_that_caches_key_on_it(dataset):
+    """Hugging Face ``datasets`` keys its cache on the card's ``dataset_info`` (tests/formats/test_hugging_face.py)."""
+    rows = read_episode_rows(dataset)
+    before = front_matter(dataset / "README.md")
+    assert [i["config_name"] for i in before["dataset_info"]] == [c["config_name"] for c in before["configs"]]
+    assert len({i["description"] for i in before["dataset_info"]}) == len(before["configs"])  # each names its table
+    write_episodes_table(dataset, [{**rows[0], "label": "stable"}, rows[1]])  # same files and sizes, one label
+    after = front_matter(dataset / "README.md")
+    assert after["configs"] == before["configs"]
+    assert all(a["description"] != b["description"] for a, b in zip(after["dataset_info"], before["dataset_info"]))

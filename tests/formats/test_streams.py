@@ -334,6 +334,6 @@ def test_validate_finds_a_pad_image_that_is_not_the_pads_grid(tmp_path, episode)
     with McapEpisodeWriter(path) as writer:
         writer.write(OurMessage(10**9, "/taxels/ok/image", "sensor_msgs/msg/Image", good))
         writer.write(OurMessage(10**9, "/taxels/broken/image", "sensor_msgs/msg/Image", bad))
-        writer.finish(dataclasses.replace(episode, episode_id="x"))
+        writer.finish(dataclasses.replace(episode, episode_id="x", phases={}))  # none outside its one second
     assert validate_mcap(path) == [
         "x.mcap: /taxels/broken/image: not a 32FC1 little-endian image whose data fills height x step (1 messages)"]

@@ -3,16 +3,27 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 
 import numpy as np
 import pytest
+import torch
 
 from tactile_data.cli import main
 from tactile_data.models.metrics import classification_metrics
 from tactile_data.models.report import to_json
 from tactile_data.models.robustness import CONDITIONS
-from tactile_data.models.runs import ModelError, Settings, _load_klr, _load_network, evaluate_models, train_model
+from tactile_data.models.runs import (
+    ModelError,
+    Settings,
+    _load_klr,
+    _load_network,
+    dataset_content,
+    evaluate_models,
+    train_model,
+)
 from tactile_data.models.training import TrainConfig, predict
 from tactile_data.synth.barrett import synth_barrett_session
 from tactile_data.synth.robotiq import synth_robotiq_session
@@ -158,3 +169,121 @@ def test_the_sequence_network_trains_and_evaluates_on_barrett(tmp_path):
     robotiq = converted(other, synth_robotiq_session, 5)  # trial_000 ... trial_004: the split's episode ids
     with pytest.raises(ValueError, match="trained on 75"):
         evaluate_models("sequence", robotiq, [tmp_path / "seq"], tmp_path / "r2", progress=False)
+
+
+def _flip_labels(session, trials) -> None:
+    """Flips the labels of some trials of a synthetic session (labels.csv and trial.json agree)."""
+    flipped = {"stable": "unstable", "unstable": "stable"}
+    for trial in trials:
+        meta = json.loads((session / trial / "trial.json").read_text())
+        meta["label"] = flipped[meta["label"]]
+        (session / trial / "trial.json").write_text(json.dumps(meta))
+    lines = (session / "labels.csv").read_text().splitlines()
+    rows = [line.split(",") for line in lines[1:]]
+    rows = [[t, o, flipped[label] if t in trials else label] for t, o, label in rows]
+    (session / "labels.csv").write_text("\n".join([lines[0], *(",".join(row) for row in rows)]) + "\n")
+
+
+def test_training_resumes_only_on_unchanged_dataset_content_and_overwrite_starts_afresh(tmp_path, capsys):
+    from tactile_data.convert import convert
+
+    root = converted(tmp_path, synth_robotiq_session, 4)
+    model = tmp_path / "model"
+    train = ["train", "sequence", str(root), "--out", str(model), "--split-by", "random", "--length", "8", "--quiet"]
+    assert main([*train, "--epochs", "1"]) == 0
+    assert main([*train, "--epochs", "2"]) == 0  # unchanged: resumed
+    resumed = json.loads((model / "model.json").read_text())["result"]["losses"]
+    _flip_labels(tmp_path / "raw", ["trial_000", "trial_002"])
+    assert not convert(tmp_path / "raw", root).failed
+    capsys.readouterr()
+    assert main([*train, "--epochs", "3"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {model}: its dataset {root.resolve()} changed since it was trained (episodes changed: 2); "
+        "train with --overwrite to start afresh, or into another folder"]
+    assert len(json.loads((model / "model.json").read_text())["result"]["losses"]) == 2  # left as it was
+    assert main([*train, "--epochs", "1", "--overwrite"]) == 0
+    again = json.loads((model / "model.json").read_text())
+    assert len(again["result"]["losses"]) == 1 and again["result"]["losses"] != resumed[:1]  # other labels
+    assert again["dataset_episodes"] == dataset_content(root)
+
+
+@pytest.mark.parametrize(("option", "value"), [("--lr", "inf"), ("--lr", "0"), ("--lr", "nan"), ("--adam-eps", "0"),
+                                               ("--adam-eps", "-1e-8")])
+def test_non_finite_or_non_positive_optimiser_settings_are_refused_up_front(exo, tmp_path, capsys, option, value):
+    with pytest.raises(SystemExit) as exit_:
+        main(["train", "ndconv", str(exo), "--out", str(tmp_path / "m"), f"{option}={value}"])
+    assert exit_.value.code == 2
+    assert f"{option}: must be a positive finite number, not {value}" in capsys.readouterr().err
+    assert not (tmp_path / "m").exists()
+    with pytest.raises(ValueError, match="must be a positive finite number"):
+        train_model("ndconv", exo, tmp_path / "m", Settings(lr=float(value)) if option == "--lr"
+                    else Settings(adam_eps=float(value)))
+
+
+def test_a_loss_that_becomes_nan_fails_the_training_and_eval_refuses_the_model(exo, tmp_path, capsys):
+    model = tmp_path / "m"
+    train = ["train", "ndconv", str(exo), "--out", str(model), "--size", "16", "--epochs", "2", "--quiet"]
+    assert main([*train, "--lr", "1e12"]) == 1
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {model}: training failed: the loss became nan in epoch ")
+    assert "--overwrite" in line and "resume" not in line
+    info = json.loads((model / "model.json").read_text())
+    assert info["status"] == "failed" and info["reason"].startswith("the loss became nan in epoch ")
+    assert main(["eval", "ndconv", str(exo), "--model", str(model), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert main([*train, "--lr", "1e12"]) == 2  # not resumed into the same failure
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {model}: its training failed ({info['reason']}); it has no model to evaluate",
+        f"error: {model}: its training failed ({info['reason']}); train with --overwrite to start afresh, "
+        "or into another folder"]
+    assert not (tmp_path / "r").exists()
+    assert main([*train, "--epochs", "1", "--overwrite"]) == 0
+    assert json.loads((model / "model.json").read_text())["status"] == "trained"
+    state = torch.load(model / "checkpoint.pt", weights_only=True)
+    next(iter(state["model"].values())).fill_(float("nan"))  # weights of a run that recorded no failure
+    torch.save(state, model / "checkpoint.pt")
+    assert main(["eval", "ndconv", str(exo), "--model", str(model), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {model / 'checkpoint.pt'}: its weights are not finite (the training diverged)"]
+
+
+def test_a_model_of_the_wrong_kind_of_dataset_is_refused_in_one_plain_sentence(exo, robotiq, tmp_path, capsys):
+    assert main(["train", "klr", str(exo), "--out", str(tmp_path / "klr"), "--quiet"]) == 2
+    assert main(["train", "ndconv", str(robotiq), "--out", str(tmp_path / "nd"), "--size", "16", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "SplitSpec(" not in err and "standardize=False" not in err
+    klr, ndconv = [line for line in err.splitlines() if line.startswith("error: ")]
+    assert klr == (f"error: {exo}: none of its labelled episodes has moment features (10 without taxels); moment "
+                   "features (klr's input) need taxel pads, as robotiq, barrett and taxel-csv datasets have")
+    assert re.fullmatch(rf"error: {re.escape(str(robotiq))}: no labelled training episodes for ndconv \(\d+ without "
+                        r"camera 0\); ndconv needs frames of a tactile camera, as exo datasets have", ndconv)
+
+
+def test_a_mistyped_model_json_or_klr_npz_is_one_line_naming_the_file(exo, robotiq, tmp_path, capsys):
+    nd, klr = tmp_path / "nd", tmp_path / "klr"
+    train_model("ndconv", exo, nd, TINY, progress=False)
+    train_model("klr", robotiq, klr, progress=False)
+    info = json.loads((nd / "model.json").read_text())
+    info["result"]["optimiser"]["batch_size"] = "32"
+    (nd / "model.json").write_text(json.dumps(info))
+    info = json.loads((klr / "model.json").read_text())
+    (klr / "model.json").write_text(json.dumps({**info, "settings": {**info["settings"], "seed": "0"}}))
+    broken = tmp_path / "broken"
+    shutil.copytree(klr, broken)
+    (broken / "model.json").write_text(json.dumps(info))
+    with np.load(klr / "klr.npz") as arrays:
+        mistyped = {**arrays, "shapeless/X_fit_": arrays["shapeless/X_fit_"].astype(str)}
+    np.savez(broken / "klr.npz", **mistyped)
+    fifo = tmp_path / "fifo"
+    shutil.copytree(klr, fifo)
+    (fifo / "model.json").write_text(json.dumps(info))
+    (fifo / "klr.npz").unlink()
+    os.mkfifo(fifo / "klr.npz")  # would block np.load until a writer came
+    for kind, folder, dataset in (("ndconv", nd, exo), ("klr", klr, robotiq), ("klr", broken, robotiq),
+                                  ("klr", fifo, robotiq)):
+        assert main(["eval", kind, str(dataset), "--model", str(folder), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {nd / 'model.json'}: not a tactile-data model (result.optimiser.batch_size is '32')",
+        f"error: {klr / 'model.json'}: not a tactile-data model (seed must be int, not '0')",
+        f"error: {broken / 'klr.npz'}: not a fitted kernel logistic regression (shapeless/X_fit_ is not 17 finite "
+        "features per point)",
+        f"error: {fifo / 'klr.npz'}: unreadable (not a regular file (a FIFO); only regular files are read)"]

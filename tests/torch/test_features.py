@@ -144,3 +144,29 @@ def _all_test_split(root, tmp_path):
 
     ids = MomentFeatureDataset(root, standardize=False, progress=False).episode_ids
     return save_split(tmp_path / "all-test.json", SplitSpec(), {e: "test" for e in ids})
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf])
+def test_non_finite_taxels_leave_their_episode_out_with_one_warning_naming_it(robotiq, tmp_path, bad):
+    import shutil
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    root = tmp_path / "out"
+    shutil.copytree(robotiq, root)
+    path = root / "dataset" / "taxels" / "trial_001.parquet"
+    table = pq.read_table(path)
+    values = [[bad, *cells[1:]] for cells in table["values"].to_pylist()]  # one cell of every pad, every sample
+    index = table.schema.get_field_index("values")
+    pq.write_table(table.set_column(index, table.schema.field(index), pa.array(values, table.schema.field(index).type)),
+                   path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        moments = MomentFeatureDataset(root, standardize=False, progress=False)
+        sequences = TaxelSequenceDataset(root, window="all", length=8, progress=False)
+    assert [str(w.message) for w in caught] == [
+        f"{name}: 1 episodes left out: 1 with non-finite taxel values (trial_001)"
+        for name in ("MomentFeatureDataset", "TaxelSequenceDataset")]  # no numpy RuntimeWarning
+    assert "trial_001" not in moments.episode_ids and len(moments) == 7 and np.isfinite(moments.features).all()
+    assert "trial_001" not in sequences.episode_ids and np.isfinite(sequences.sequences).all()
