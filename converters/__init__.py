@@ -12,25 +12,30 @@ Two kinds of source, each a :class:`typing.Protocol` that a module or an object 
 Adding a sensor means writing one such module (the robot hands subclass
 :class:`~tactile_data.converters.hands.HandSource`) and listing it in :data:`SOURCES` or
 :data:`FILE_SOURCES`; its synthesiser goes into ``tactile_data.synth.SYNTHESISERS`` under the
-same name. ``convert``, ``annotate``, ``info`` and ``synth`` then know it (README, "Adding a
+same name. Both are :class:`~tactile_data.registry.Registry` mappings: the built-in sources are
+listed by name (:data:`DECLARED`) and imported when first used, so that the command line is built
+without loading them. ``convert``, ``annotate``, ``info`` and ``synth`` then know it (README, "Adding a
 sensor").
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, cast, runtime_checkable
 
-from tactile_data.converters import barrett, exo, robotiq, taxel_csv
-from tactile_data.converters.trial import ConvertOptions, RowError, SynthSpec, Trial, Unclaimed
-from tactile_data.episode import Episode, Note
-from tactile_data.formats.episode_writer import EpisodeWriter
-from tactile_data.frames import DEFAULT_SIZE
-from tactile_data.phases import Signals
+from tactile_data.registry import Lazy, Registry
+
+if TYPE_CHECKING:  # the sources' own modules are imported when a source is first used
+    from tactile_data.converters.trial import ConvertOptions, RowError, Trial
+    from tactile_data.episode import Episode, Note
+    from tactile_data.formats.episode_writer import EpisodeWriter
+    from tactile_data.phases import Signals
 
 __all__ = [
+    "DECLARED",
     "FILE_SOURCES",
+    "Declared",
     "SOURCES",
     "SynthSpec",
     "TableSource",
@@ -41,6 +46,32 @@ __all__ = [
     "synth_sources",
     "synthesiser",
 ]
+
+
+class SynthSpec(NamedTuple):
+    """What ``tactile-data synth --source NAME`` knows of a source's synthesiser, the function
+    ``tactile_data.synth.SYNTHESISERS[NAME]``, called ``(out, *, episodes, seed, progress,
+    **options)`` (a source's ``SYNTH``; see :class:`TrialSource`).
+
+    Attributes:
+        storages: The values its ``storage`` option takes (``--storage``), its default first;
+            ``()`` when it writes one layout.
+        options: The other command-line options it takes, by keyword: ``duration_s``
+            (``--duration``), ``width`` and ``height`` (``--width``, ``--height``).
+        unit: What the counts it passes to ``progress`` are (``frame``, ``sample``).
+        total: The sum of those counts for a number of trials and the options given (``None``
+            where that is not known beforehand: the progress bar then counts without a total).
+    """
+
+    storages: tuple[str, ...] = ()
+    options: frozenset[str] = frozenset({"duration_s"})
+    unit: str = "sample"
+    total: Callable[[int, Mapping[str, Any]], int] | None = None
+
+    def progress_total(self, episodes: int, options: Mapping[str, Any]) -> int | None:
+        """The progress bar's total for ``episodes`` trials (``None``: not known)."""
+        return None if self.total is None else self.total(episodes, options)
+
 
 
 @runtime_checkable
@@ -78,7 +109,7 @@ class TrialSource(Protocol):
         """
         ...
 
-    def convert_trial(self, trial: Trial, writer: EpisodeWriter, *, size: int = DEFAULT_SIZE,
+    def convert_trial(self, trial: Trial, writer: EpisodeWriter, *, size: int = ...,
                       options: ConvertOptions | None = None) -> Episode:
         """Converts one trial into ``writer`` (``add_stream`` / ``add_frame``); returns the
         episode without its streams, its phases set with
@@ -122,9 +153,42 @@ class TableSource(Protocol):
         ...
 
 
+class Declared(Lazy):
+    """A built-in trial source before it is imported: where it is, and its ``EXPECTS`` and
+    ``SYNTH`` (stated here once; its module takes them from here)."""
+
+    __slots__ = ("EXPECTS", "SYNTH")
+
+    def __init__(self, module: str, attribute: str | None = None, *, expects: str,
+                 synth: SynthSpec | None = None) -> None:
+        super().__init__(module, attribute)
+        self.EXPECTS, self.SYNTH = expects, synth
+
+
+def _exo_frames(episodes: int, options: Mapping[str, Any]) -> int:
+    """What the exoskeleton's synthesiser counts: the frames of its two cameras (30 fps, 7 s)."""
+    return episodes * 2 * round(float(options.get("duration_s", 7.0)) * float(options.get("fps", 30.0)))
+
+
 # In the order that ties in detection go.
-SOURCES: dict[str, TrialSource] = {source.SOURCE: source for source in (exo, barrett.BARRETT, robotiq.ROBOTIQ)}
-FILE_SOURCES: dict[str, TableSource] = {source.SOURCE: source for source in (taxel_csv,)}
+DECLARED: dict[str, Declared] = {
+    "exo": Declared("tactile_data.converters.exo", expects="tactip_0.<mp4|avi|mkv|mov> or <trial>.mcap",
+                    synth=SynthSpec(options=frozenset({"duration_s", "width", "height"}), unit="frame",
+                                    total=_exo_frames)),
+    "barrett": Declared("tactile_data.converters.barrett", "BARRETT",
+                        expects="a bag with /bhand_node/tact_array or barrett.csv",
+                        synth=SynthSpec(storages=("ros1", "ros2", "mcap", "csv"))),
+    "robotiq": Declared("tactile_data.converters.robotiq", "ROBOTIQ", expects="pads.json with robotiq.csv or a bag",
+                        synth=SynthSpec(storages=("csv", "mcap"))),
+}
+SOURCES: Registry[TrialSource] = Registry(DECLARED)
+FILE_SOURCES: Registry[TableSource] = Registry({"taxel-csv": Lazy("tactile_data.converters.taxel_csv")})
+
+
+def _known(name: str) -> TrialSource | Declared:
+    """What is known of a trial source without importing it: the source, or its declaration."""
+    entry = SOURCES.peek(name) if isinstance(SOURCES, Registry) else SOURCES[name]
+    return cast("TrialSource | Declared", entry)
 
 
 def detect_source(trial_dir: Path, among: Iterable[str] | None = None) -> str | None:
@@ -139,6 +203,8 @@ def detect_source(trial_dir: Path, among: Iterable[str] | None = None) -> str | 
         Exception: What a source's ``detect`` raised other than TrialError (a crash), when no
             source claims the folder.
     """
+    from tactile_data.converters.trial import Unclaimed
+
     best, best_score = None, 0.0
     problems: list[Exception] = []
     for name in SOURCES if among is None else among:
@@ -168,17 +234,16 @@ def detect_file_source(path: Path, among: Iterable[str] | None = None) -> str | 
 
 def expected_files() -> str:
     """What a trial of each source holds, for "not a trial" errors: ``exo needs X; barrett Y``."""
-    return "; ".join(f"{name}{' needs' if k == 0 else ''} {source.EXPECTS}"
-                     for k, (name, source) in enumerate(SOURCES.items()))
+    return "; ".join(f"{name}{' needs' if k == 0 else ''} {_known(name).EXPECTS}" for k, name in enumerate(SOURCES))
 
 
 def synth_sources() -> dict[str, SynthSpec]:
     """The sources that ``tactile-data synth`` writes: those with a ``SYNTH`` and a synthesiser
     in ``tactile_data.synth.SYNTHESISERS``, in :data:`SOURCES` order."""
-    from tactile_data.synth import SYNTHESISERS  # lazily: the synthesisers are heavy and rarely needed
+    from tactile_data.synth import SYNTHESISERS
 
-    return {name: source.SYNTH for name, source in SOURCES.items()
-            if source.SYNTH is not None and name in SYNTHESISERS}
+    specs = {name: _known(name).SYNTH for name in SOURCES}
+    return {name: spec for name, spec in specs.items() if spec is not None and name in SYNTHESISERS}
 
 
 def synthesiser(name: str) -> Callable[..., dict[str, Any]]:

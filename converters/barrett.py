@@ -32,8 +32,9 @@ import numpy as np
 import pandas as pd
 
 from tactile_data.assessment import AssessmentParams, grasp_quality
+from tactile_data.converters import DECLARED
 from tactile_data.converters.hands import HandRecording, HandSource, PadColumns, PadSeries, TableLayout, listing
-from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial
+from tactile_data.converters.trial import ConvertOptions, Trial
 from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.ros.bags import TopicMessages
@@ -55,8 +56,7 @@ class Barrett(HandSource[AssessmentParams]):
     """The Barrett hand as a trial source; its setup is the grasp assessment's parameters."""
 
     SOURCE = "barrett"
-    EXPECTS = "a bag with /bhand_node/tact_array or barrett.csv"
-    SYNTH = SynthSpec(storages=("ros1", "ros2", "mcap", "csv"))
+    EXPECTS, SYNTH = DECLARED["barrett"].EXPECTS, DECLARED["barrett"].SYNTH
     CSV_NAME = "barrett.csv"
     TAXEL_TYPE = "bhand_controller/msg/TactileArray"
     DEFAULT_TOPICS = {"taxels": "/bhand_node/tact_array", "joints": "/joint_states"}

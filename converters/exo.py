@@ -11,19 +11,18 @@ reported, and a frame whose logged time jumps far from both neighbours is droppe
 from __future__ import annotations
 
 import heapq
-from collections.abc import Generator, Iterable, Iterator, Mapping
+from collections.abc import Generator, Iterable, Iterator
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from tactile_data.converters import DECLARED
 from tactile_data.converters.exo_recorded import read_recorded, recorded_name
 from tactile_data.converters.trial import (
     ConvertOptions,
-    SynthSpec,
     Trial,
     read_csv,
     read_times,
@@ -41,17 +40,10 @@ from tactile_data.phases import FrameChange, Signals
 __all__ = ["EXPECTS", "MAX_REORDER_FRAMES", "SOURCE", "SYNTH", "convert_trial", "detect", "phase_signals"]
 
 SOURCE = "exo"
-EXPECTS = "tactip_0.<mp4|avi|mkv|mov> or <trial>.mcap"
+EXPECTS, SYNTH = DECLARED[SOURCE].EXPECTS, DECLARED[SOURCE].SYNTH
 MAX_CAMERAS = 8
 DEFAULT_FPS = 30.0  # the paper's rate, for a container that states none
 
-
-def synth_frames(episodes: int, options: Mapping[str, Any]) -> int:
-    """What the exoskeleton's synthesiser counts: the frames of its two cameras (30 fps, 7 s)."""
-    return episodes * 2 * round(float(options.get("duration_s", 7.0)) * float(options.get("fps", DEFAULT_FPS)))
-
-
-SYNTH = SynthSpec(options=frozenset({"duration_s", "width", "height"}), unit="frame", total=synth_frames)
 IMU_TEXT = ("imu.txt", "imu.csv")
 TIMES_CSV = "imu.bin.times.csv"
 # Frames a frame log may list out of time order that are held back (JPEG and ML-ready pixels,

@@ -23,6 +23,7 @@ from typing import Any, TypeGuard
 import numpy as np
 import pandas as pd
 
+from tactile_data.converters import DECLARED
 from tactile_data.converters.hands import (
     POSITION_PREFIX,
     HandRecording,
@@ -32,7 +33,7 @@ from tactile_data.converters.hands import (
     TableLayout,
     listing,
 )
-from tactile_data.converters.trial import ConvertOptions, SynthSpec, Trial, read_json
+from tactile_data.converters.trial import ConvertOptions, Trial, read_json
 from tactile_data.episode import Episode, Note
 from tactile_data.errors import TrialError
 from tactile_data.features import MAX_PAD_CELLS
@@ -123,8 +124,7 @@ class Robotiq(HandSource[list[Pad]]):
     """The Robotiq 3-finger hand as a trial source; its setup is the trial's pads.json."""
 
     SOURCE = "robotiq"
-    EXPECTS = "pads.json with robotiq.csv or a bag"
-    SYNTH = SynthSpec(storages=("csv", "mcap"))
+    EXPECTS, SYNTH = DECLARED["robotiq"].EXPECTS, DECLARED["robotiq"].SYNTH
     CSV_NAME = "robotiq.csv"
     TAXEL_TYPE = "tactile_msgs/msg/TaxelArray"
     DEFAULT_TOPICS = {"taxels": "/taxels", "joints": "/joint_states"}

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from tactile_data.converters import SynthSpec  # re-exported: the sources import it from here
 from tactile_data.episode import LABELS, PHASES, Episode, Note
 from tactile_data.errors import FileError, TrialError, reason, shown
 from tactile_data.files import not_regular
@@ -112,32 +113,6 @@ class ConvertOptions:
     def digest(self) -> str:
         """SHA-256 of the options: a change of options converts again."""
         return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()
-
-
-@dataclass(frozen=True)
-class SynthSpec:
-    """What ``tactile-data synth --source NAME`` knows of a source's synthesiser, the function
-    ``tactile_data.synth.SYNTHESISERS[NAME]``, called ``(out, *, episodes, seed, progress,
-    **options)`` (a source's ``SYNTH``; see :class:`tactile_data.converters.TrialSource`).
-
-    Attributes:
-        storages: The values its ``storage`` option takes (``--storage``), its default first;
-            ``()`` when it writes one layout.
-        options: The other command-line options it takes, by keyword: ``duration_s``
-            (``--duration``), ``width`` and ``height`` (``--width``, ``--height``).
-        unit: What the counts it passes to ``progress`` are (``frame``, ``sample``).
-        total: The sum of those counts for a number of trials and the options given (``None``
-            where that is not known beforehand: the progress bar then counts without a total).
-    """
-
-    storages: tuple[str, ...] = ()
-    options: frozenset[str] = frozenset({"duration_s"})
-    unit: str = "sample"
-    total: Callable[[int, Mapping[str, Any]], int] | None = None
-
-    def progress_total(self, episodes: int, options: Mapping[str, Any]) -> int | None:
-        """The progress bar's total for ``episodes`` trials (``None``: not known)."""
-        return None if self.total is None else self.total(episodes, options)
 
 
 def check_file(path: Path, rel: str, max_bytes: int | None = None) -> bool:

@@ -3,6 +3,10 @@
 Exit codes: 0 success; 1 it ran but found problems (validation failures, failed trials);
 2 bad usage or an input that cannot be read at all. Errors are one line on stderr; ``--debug``
 shows tracebacks.
+
+The parser is built from names only (the source registry of ``tactile_data.converters``), and each
+command imports what it needs inside it, so that ``--help`` starts at once: keep heavy imports out
+of this module's top (``tests/test_cli_startup.py`` checks it).
 """
 
 from __future__ import annotations
@@ -18,13 +22,12 @@ import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import NoReturn
-
-from tqdm import tqdm
+from typing import TYPE_CHECKING, NoReturn
 
 from tactile_data import __version__
-from tactile_data.atomic import DiskFull
-from tactile_data.errors import described, reason, shown_name
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 __all__ = ["main"]
 
@@ -49,6 +52,8 @@ def _warn(message: str) -> None:
 
 
 def _bar(args: argparse.Namespace, total: int | None, unit: str, desc: str) -> tqdm:
+    from tqdm import tqdm
+
     # disable=None: no bar when stderr is not a terminal (logs, CI)
     return tqdm(total=total, unit=unit, desc=desc, disable=True if args.quiet else None, file=sys.stderr,
                 leave=False, dynamic_ncols=True)
@@ -96,6 +101,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from tactile_data.assessment import AssessmentParams
     from tactile_data.convert import InputError, convert
     from tactile_data.converters.trial import ConvertOptions
+    from tactile_data.errors import shown_name
     from tactile_data.formats.episode_writer import FORMATS
     from tactile_data.lock import OutputError
 
@@ -614,8 +620,16 @@ def _run(args: argparse.Namespace) -> int:
     except Exception as error:  # noqa: BLE001 - one line unless --debug
         if args.debug:
             raise
-        _error(reason(error) if isinstance(error, DiskFull) else described(error))  # one line, always
+        _error(_one_line(error))
         return PROBLEMS
+
+
+def _one_line(error: Exception) -> str:
+    """An unexpected error as one line, always."""
+    from tactile_data.atomic import DiskFull
+    from tactile_data.errors import described, reason
+
+    return reason(error) if isinstance(error, DiskFull) else described(error)
 
 
 if __name__ == "__main__":

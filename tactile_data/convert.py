@@ -460,6 +460,8 @@ def _warm_up() -> None:
     failure here only leaves the process cold."""
     cv2.setNumThreads(1)  # as in the workers: no OpenCV thread pool, which a forked child would lack
     try:
+        SOURCES.load_all()  # every source, not only the exoskeleton's below (each is imported when first used)
+        FILE_SOURCES.load_all()
         with tempfile.TemporaryDirectory(prefix="tactile-data-warm-up-") as tmp_name:
             from tactile_data.synth.exo import synth_exo_session  # only here: convert needs no synthesiser
 

@@ -2,17 +2,30 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import io
+import json
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import settings
 
 from tactile_data.episode import Episode, Frame, Note
 from tactile_data.opencv import cv2
 
+# Property tests draw 25 examples each in `make test` (those that set their own number keep it: fewer, for costly
+# examples); HYPOTHESIS_PROFILE=thorough draws 500.
+settings.register_profile("suite", max_examples=25, deadline=None)
+settings.register_profile("thorough", max_examples=500, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "suite"))
+if os.environ.get("PYTEST_XDIST_WORKER"):  # a worker per core: torch's thread pools would fight
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("RERUN_ANALYTICS", "off")  # rerun-sdk writes no analytics config under ~/.config
 
 T0 = 1_700_000_000_000_000_000
@@ -24,6 +37,12 @@ IMU_COLUMNS = (
     + [f"magnetic_{a}" for a in "xyz"]
     + ["temperature_c"]
 )
+
+
+@pytest.hookimpl(trylast=True)  # after pytest-randomly's shuffle
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The ``long`` tests first: xdist hands out tests in this order, and the others fill the other worker."""
+    items.sort(key=lambda item: item.get_closest_marker("long") is None)
 
 
 @pytest.fixture(autouse=True)
@@ -39,6 +58,43 @@ def real_folder(name: str) -> Path:
     if not folder.is_dir():
         pytest.skip(f"real recordings not available: {folder} is absent")
     return folder
+
+
+def built_once(factory: pytest.TempPathFactory, name: str, build: Callable[[Path], dict[str, Any]]
+               ) -> tuple[Path, dict[str, Any]]:
+    """``build(folder)`` run once per test run, whichever xdist worker asks first (the others wait for it):
+    the folder and the JSON record that ``build`` returned. Tests only read them."""
+    base = factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # the run's folder, above the workers'
+    folder, record = root / name, root / f"{name}.json"
+    with (root / f"{name}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not record.exists():
+            record.write_text(json.dumps(build(folder)))
+    return folder, json.loads(record.read_text())
+
+
+BIOTAC_OPTIONS = ["--source", "taxel-csv", "--label-column", "slipped", "--unstable-when", "1", "--object-column",
+                  "object", "--pad", "ff=ff_biotac_", "--pad", "mf=mf_biotac_", "--pad", "th=th_biotac_"]
+
+
+@pytest.fixture(scope="session")
+def biotac(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """The real BioTac SP set converted (Parquet) as CONTRACT shows it, then converted again: the output folder
+    and each run's exit code and stdout. Converted once for every test that reads it."""
+    csv_path = real_folder("bts3") / "biotac-palmdown-grasps.csv"
+
+    def build(folder: Path) -> dict[str, Any]:
+        from tactile_data.cli import main
+
+        runs = []
+        for _ in range(2):
+            with contextlib.redirect_stdout(io.StringIO()) as printed:
+                code = main(["convert", str(csv_path), str(folder), *BIOTAC_OPTIONS, "--quiet", "--format", "parquet"])
+            runs.append({"code": code, "stdout": printed.getvalue()})
+        return {"runs": runs}
+
+    return built_once(tmp_path_factory, "biotac", build)
 
 
 def lines(report: Iterable[Note]) -> list[str]:

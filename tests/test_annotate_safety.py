@@ -22,6 +22,9 @@ from tactile_data.validate import validate
 MS = 1_000_000
 
 
+pytestmark = pytest.mark.xdist_group("test_annotate_safety")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory) -> Path:
     raw = tmp_path_factory.mktemp("annotate") / "raw"

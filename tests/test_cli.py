@@ -21,6 +21,8 @@ from tactile_data.errors import TrialError
 from tactile_data.formats.episode_writer import EpisodeWriter
 from tactile_data.phases import Signals
 
+pytestmark = pytest.mark.xdist_group("test_cli")  # one xdist worker: its module fixtures built once
+
 
 @pytest.fixture(scope="module")
 def out(tmp_path_factory) -> Path:
@@ -200,21 +202,19 @@ def test_info_shows_unlabelled_episodes_plainly(tmp_path, capsys):
     assert "trial_000  source=exo  object=-  label=-  duration=2.00 s" in capsys.readouterr().out
 
 
-def test_the_real_biotac_set_converts_as_the_contract_shows(tmp_path, capsys):
-    from conftest import real_folder
-
-    csv_path = real_folder("bts3") / "biotac-palmdown-grasps.csv"
-    command = ["convert", str(csv_path), str(tmp_path / "out"), "--source", "taxel-csv", "--label-column", "slipped",
-               "--unstable-when", "1", "--object-column", "object", "--pad", "ff=ff_biotac_", "--pad", "mf=mf_biotac_",
-               "--pad", "th=th_biotac_", "--quiet", "--format", "parquet"]
-    assert main(command) == 0
-    episodes = td.open_dataset(tmp_path / "out").episodes
+@pytest.mark.long
+@pytest.mark.xdist_group("biotac")  # one worker converts the set for both
+def test_the_real_biotac_set_converts_as_the_contract_shows(biotac):
+    out, record = biotac
+    first, again = record["runs"]
+    assert first["code"] == 0
+    episodes = td.open_dataset(out).episodes
     assert len(episodes) == 1276 and episodes["object"].nunique() == 41
     assert set(episodes["label"]) == {"stable", "unstable"}
-    episode = td.open_dataset(tmp_path / "out").episode("biotac-palmdown-grasps-00042")
+    episode = td.open_dataset(out).episode("biotac-palmdown-grasps-00042")
     assert episode.stream("taxels")["pad"].tolist() == ["ff", "mf", "th"]
-    assert main(command) == 0
-    assert "converted 0, skipped 1276" in capsys.readouterr().out
+    assert again["code"] == 0
+    assert "converted 0, skipped 1276" in again["stdout"]
 
 
 def test_a_table_with_a_missing_column_is_an_input_error(tmp_path, capsys):

@@ -26,6 +26,9 @@ from tactile_data.validate import validate
 SMALL = {"width": 192, "height": 108, "duration_s": 3.0}
 
 
+pytestmark = pytest.mark.xdist_group("test_convert")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory) -> Path:
     raw = tmp_path_factory.mktemp("raw")

@@ -30,6 +30,9 @@ SMALL = {"width": 160, "height": 90, "duration_s": 2.0}
 CLI = [sys.executable, "-m", "tactile_data.cli"]
 
 
+pytestmark = pytest.mark.xdist_group("test_faults")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory) -> Path:
     raw = tmp_path_factory.mktemp("raw")
@@ -280,6 +283,7 @@ def signal_mid_convert(session: Path, out: Path, jobs: str, signum: int, code: i
     return process, stderr
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGKILL, -9)])
 def test_signals_stop_promptly_and_workers_die_with_their_parent(long_session, tmp_path, signum, code):
     out = tmp_path / "out"
@@ -308,6 +312,7 @@ def long_mpeg4_session(tmp_path_factory) -> Path:
     return raw
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_signals_stop_a_reencoding_conversion_promptly(long_mpeg4_session, tmp_path, signum, code):
     """In one process, a JPEG encoder thread per video: the signal still ends it at once, cleanly."""
@@ -432,6 +437,7 @@ def test_a_worker_killed_fails_its_trial_alone_and_the_others_start_fresh(raw, t
     assert [r.status for r in convert(raw, out, jobs=2).results].count("converted") == 1
 
 
+@pytest.mark.realtime
 def test_sigterm_while_the_forkserver_warms_up_exits_within_a_second(raw, tmp_path):
     out = tmp_path / "out"
     process = subprocess.Popen([*CLI, "convert", str(raw), str(out), "--jobs", "2", "--quiet"],
@@ -455,6 +461,7 @@ def test_sigterm_while_the_forkserver_warms_up_exits_within_a_second(raw, tmp_pa
     assert _group_alive(process.pid) == []
 
 
+@pytest.mark.realtime
 def test_an_interrupted_main_in_a_process_that_goes_on_gives_sigterm_back(raw, tmp_path):
     """Only the console script, whose process ends next, leaves SIGTERM ignored (and the heap
     frozen) after an interrupted run: main() called in a process that goes on restores its caller's

@@ -54,7 +54,7 @@ def test_crop_is_the_centred_square_of_the_paper():
     assert crop_square(frame).min() == 1
 
 
-@settings(max_examples=40, deadline=None)
+@settings(deadline=None)
 @given(height=st.integers(40, 900), aspect=st.floats(1.0, 2.5), size=st.sampled_from([32, 64, 256]),
        colour=st.booleans())
 def test_preprocess_gives_size_square_grayscale(height, aspect, size, colour):

@@ -23,6 +23,9 @@ CLI = [sys.executable, "-m", "tactile_data.cli"]
 DEEP = "[" * 100_000 + "]" * 100_000
 
 
+pytestmark = pytest.mark.xdist_group("test_hostile_state")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory) -> Path:
     raw = tmp_path_factory.mktemp("hostile") / "raw"

@@ -340,7 +340,7 @@ def recordings_with_manual(draw) -> tuple[Signals, dict[str, tuple[int, int]]]:
     return rec, random_manual(draw, start, end)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(deadline=None)
 @given(recordings_with_manual())
 def test_resolved_phases_are_ordered_inside_contiguous_and_keep_manual_bounds(case):
     rec, manual = case
@@ -356,7 +356,7 @@ def test_resolved_phases_are_ordered_inside_contiguous_and_keep_manual_bounds(ca
     assert len(phases) == 3 or not segment_phases(rec)[0]
 
 
-@settings(max_examples=40, deadline=None)
+@settings(deadline=None)
 @given(recordings_with_manual(), st.sampled_from(["reversed", "before", "after", "overlap"]), st.data())
 def test_invalid_manual_phases_always_raise(case, fault, data):
     rec, manual = case

@@ -22,6 +22,9 @@ TINY = {"width": 64, "height": 36, "duration_s": 1.2}
 TABLE = ConvertOptions(label_column="slipped", unstable_when="1", pads={"a": "a_"})
 
 
+pytestmark = pytest.mark.xdist_group("test_provenance")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def sessions(tmp_path_factory) -> tuple[Path, Path]:
     """Two sessions whose trials share names: ``a`` with trial_000..001, ``b`` with trial_000..002."""

@@ -121,6 +121,7 @@ def _run_python(block: Block, namespace: dict[str, object]) -> list[str]:
     return report
 
 
+@pytest.mark.long
 def test_the_readme_examples_run_as_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     bin_dir = Path(sys.executable).parent
     assert shutil.which("tactile-data", path=str(bin_dir)), f"no tactile-data in {bin_dir}"

@@ -67,6 +67,7 @@ def frames_log(trial: Path) -> pd.DataFrame:
     return pd.read_csv(trial / "tactip_0.frames.csv")
 
 
+@pytest.mark.realtime
 def test_a_trial_records_every_source_and_converts(tmp_path, devices, video, capsys):
     imu, displacement = devices
     session = tmp_path / "session"
@@ -94,6 +95,7 @@ def test_a_trial_records_every_source_and_converts(tmp_path, devices, video, cap
     assert "recorded" in capsys.readouterr().out
 
 
+@pytest.mark.realtime
 def test_a_trial_recorded_straight_into_mcap_is_an_episode_and_converts(tmp_path, devices, video):
     imu, displacement = devices
     session = tmp_path / "session"
@@ -137,6 +139,7 @@ def sources(video: Path, imu: FakeWitMotion, displacement: FakeDisplacement) -> 
     return ["--camera", str(video), "--imu", imu.port, "--displacement", displacement.port]
 
 
+@pytest.mark.realtime
 def test_a_full_disk_under_an_mcap_recording_is_reported_and_its_whole_chunks_convert(tmp_path, devices):
     imu, displacement = devices
     video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
@@ -155,6 +158,7 @@ def test_a_full_disk_under_an_mcap_recording_is_reported_and_its_whole_chunks_co
     assert len(episode.stream("tactip_0")) > 0 and any("cut short" in note.text for note in episode.report)
 
 
+@pytest.mark.realtime
 def test_a_camera_that_gives_decoded_frames_is_stored_as_jpeg(tmp_path):
     video = camera_video(tmp_path / "camera.mp4", 90, codec="mp4v")
     session = tmp_path / "session"
@@ -170,6 +174,7 @@ def test_a_camera_that_gives_decoded_frames_is_stored_as_jpeg(tmp_path):
     assert first.shape == (120, 160)
 
 
+@pytest.mark.realtime
 def test_a_vanishing_serial_port_is_reported_and_the_others_record_on(tmp_path, devices, video):
     imu, displacement = devices
     recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", cameras=[str(video)], imu=Port(imu.port, 115200),
@@ -192,6 +197,7 @@ def test_a_vanishing_serial_port_is_reported_and_the_others_record_on(tmp_path, 
     assert convert(tmp_path / "session", tmp_path / "out").failed == []
 
 
+@pytest.mark.realtime
 def test_phase_marks_become_phases_json(tmp_path, devices, video):
     imu, displacement = devices
     recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", cameras=[str(video)],
@@ -217,6 +223,7 @@ def test_phase_marks_become_phases_json(tmp_path, devices, video):
     assert episode.phases_method == "manual" and episode.phases["grasp"] == tuple(phases["grasp"])
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("output", ["raw", "mcap"])
 def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devices, video, output):
     _, displacement = devices
@@ -253,6 +260,7 @@ def test_keys_start_mark_and_stop_a_trial_and_the_label_is_asked(tmp_path, devic
     assert "imu: absent" in report and "tactip_1: absent" in report  # as for any trial without them
 
 
+@pytest.mark.realtime
 def test_a_lift_marked_before_the_grasp_is_left_to_segmentation(tmp_path, devices, video):
     _, displacement = devices
     recorder = TrialRecorder(TrialSetup(tmp_path / "session", "t1", cameras=[str(video)],
@@ -328,6 +336,7 @@ except JournalError as error:
     assert rows["frame"].tolist() == list(range(len(rows))) and (rows["t_ns"] > 1.7e18).all()
 
 
+@pytest.mark.realtime
 def test_a_source_that_fills_its_disk_fails_alone_and_what_it_wrote_converts(tmp_path, devices):
     imu, displacement = devices
     video = camera_video(tmp_path / "camera.avi", 150, width=640, height=360)
@@ -357,7 +366,7 @@ def test_a_sole_source_that_fails_does_not_say_the_others_recorded_on(tmp_path):
     assert "tactip_0.mkv: File too large" in warning and "other sources" not in warning
 
 
-@settings(max_examples=200, deadline=None)
+@settings(deadline=None)
 @given(st.floats(allow_nan=False, allow_infinity=False, width=64), st.sampled_from(["", " mm", "mm", "\r"]))
 def test_displacement_lines_read_back_their_number(value, suffix):
     assert parse_line(f"{value!r}{suffix}".encode(), re.compile(DEFAULT_LINE)) == value
@@ -388,7 +397,7 @@ def reads(data: bytes, cuts: list[int]) -> list[tuple[bytes, int]]:
     return out
 
 
-@settings(max_examples=40, deadline=None)
+@settings(deadline=None)
 @given(st.lists(st.integers(1, 40), min_size=1, max_size=60), st.integers(0, 23), st.booleans())
 def test_the_cycle_counter_counts_as_the_converter_cuts_however_the_bytes_come(cuts, flipped, accel):
     data = imu_bytes(8, accel=accel)  # 3 packets a cycle (2 without acceleration)
@@ -432,6 +441,7 @@ def test_mcap_imu_samples_are_those_convert_makes_of_the_raw_bytes(tmp_path_fact
         np.testing.assert_allclose(made[column], expected[column], equal_nan=True)
 
 
+@pytest.mark.realtime
 def test_a_silent_imu_leaves_no_file_and_one_on_another_baud_rate_is_set_aside(tmp_path, video):
     silent, wrong = FakeWitMotion(100.0), FakeDisplacement(100.0)  # the second sends text lines, not packets
     session = tmp_path / "session"
@@ -509,6 +519,7 @@ def test_a_journal_is_due_for_fsync_only_with_something_new_half_a_second_on(tmp
     assert (tmp_path / "log.csv").read_bytes() == b"t_ns\n1\n"
 
 
+@pytest.mark.realtime
 def test_a_real_gelsight_video_replayed_as_camera_keeps_every_frame(tmp_path):
     """The GelSight Mini's own marker video (MPEG-4, 25 fps): re-encoded frame by frame, in real time,
     to its end; what convert makes of it looks like the original."""

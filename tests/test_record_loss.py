@@ -27,6 +27,7 @@ from tactile_data.recorders.source import HostClock
 
 pytest.importorskip("av")
 pytest.importorskip("serial")
+pytestmark = pytest.mark.realtime
 
 STREAMS = ("tactip_0", "imu", "displacement")
 

@@ -16,7 +16,7 @@ def regular(n: int) -> np.ndarray:
     return T0 + np.arange(n, dtype=np.int64) * STEP
 
 
-@settings(max_examples=60, deadline=None)
+@settings(deadline=None)
 @given(n=st.integers(20, 400), data=st.data())
 def test_a_run_of_glitches_anywhere_is_found_and_nothing_else(n, data):
     length = data.draw(st.integers(1, 5))
@@ -29,7 +29,7 @@ def test_a_run_of_glitches_anywhere_is_found_and_nothing_else(n, data):
     assert np.array_equal(jump_outliers(t), expected)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(deadline=None)
 @given(n=st.integers(3, 400), at=st.data())
 def test_a_clock_step_or_a_long_pause_is_kept(n, at):
     cut = at.draw(st.integers(1, n - 1))

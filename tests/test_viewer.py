@@ -65,9 +65,13 @@ def assert_every_series_has_a_view_and_its_own_colours(path, store) -> set[str]:
     return series
 
 
+pytestmark = pytest.mark.xdist_group("test_viewer")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def exo(tmp_path_factory):
-    return converted(tmp_path_factory.mktemp("exo"), synth_exo_session, 2, width=160, duration_s=2.0)
+    return converted(tmp_path_factory.mktemp("exo"), synth_exo_session, 2, ("mcap", "parquet"), width=160,
+                     duration_s=2.0)
 
 
 def test_one_recording_per_episode_with_every_stream_phase_and_property(exo, tmp_path):
@@ -93,7 +97,7 @@ def test_one_recording_per_episode_with_every_stream_phase_and_property(exo, tmp
 
 
 def test_barrett_pads_are_heat_maps_of_their_grid_and_strains_are_series(tmp_path):
-    root = converted(tmp_path, synth_barrett_session, 1)
+    root = converted(tmp_path, synth_barrett_session, 1, ("mcap", "parquet"))
     out = tmp_path / "b.rrd"
     assert main(["view", str(root / "dataset"), "--save", str(out), "--quiet"]) == 0
     (store,) = RrdReader(out).recordings()

@@ -40,8 +40,10 @@ def write_dataset(out: Path, rows: list[dict]) -> Path:
     return out / "dataset"
 
 
-def converted(folder: Path, synthesise: Callable[..., object], episodes: int, **options: object) -> Path:
-    """A synthetic session, converted; returns the output folder."""
+def converted(folder: Path, synthesise: Callable[..., object], episodes: int,
+              formats: tuple[str, ...] = ("parquet",), **options: object) -> Path:
+    """A synthetic session, converted (by default to the Parquet dataset alone: what the torch layer reads);
+    returns the output folder."""
     synthesise(folder / "raw", episodes=episodes, seed=2, **options)
-    assert not convert(folder / "raw", folder / "out").failed
+    assert not convert(folder / "raw", folder / "out", formats=formats).failed
     return folder / "out"

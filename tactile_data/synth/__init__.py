@@ -5,14 +5,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from tactile_data.synth.barrett import synth_barrett_session
-from tactile_data.synth.exo import synth_exo_session
-from tactile_data.synth.robotiq import synth_robotiq_session
+from tactile_data.registry import Lazy, Registry
 
 __all__ = ["SYNTHESISERS"]
 
-SYNTHESISERS: dict[str, Callable[..., dict[str, Any]]] = {
-    "exo": synth_exo_session,
-    "barrett": synth_barrett_session,
-    "robotiq": synth_robotiq_session,
-}
+# Each synthesiser is imported when first used (they load numpy, OpenCV and rosbags).
+SYNTHESISERS: Registry[Callable[..., dict[str, Any]]] = Registry({
+    "exo": Lazy("tactile_data.synth.exo", "synth_exo_session"),
+    "barrett": Lazy("tactile_data.synth.barrett", "synth_barrett_session"),
+    "robotiq": Lazy("tactile_data.synth.robotiq", "synth_robotiq_session"),
+})

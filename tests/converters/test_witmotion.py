@@ -456,7 +456,7 @@ LOOKALIKE = st.builds(with_lookalike, st.integers(2, 8), st.integers(0x50, 0x5A)
                       st.integers(0x50, 0x5A), PAYLOAD, PAYLOAD)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(deadline=None)
 @given(st.lists(st.one_of(BYTES, PACKET, LOOKALIKE), max_size=30), st.data())
 def test_any_bytes_are_accounted_for_like_a_byte_by_byte_reader(chunks: list[bytes], data) -> None:
     stream = bytearray(b"".join(chunks))
@@ -502,7 +502,7 @@ def decode_values(ptype: int, raw: bytes) -> dict[str, float]:
 GROUPS = {0x51: [*ACCEL, "temperature_c"], 0x52: GYRO, 0x53: ANGLES, 0x54: MAG, 0x59: QUAT}
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@settings(deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(st.lists(st.tuples(st.sampled_from(CYCLE_TYPES), PAYLOAD, ACTION, BYTES), min_size=1,
                 max_size=40),
        st.integers(0, 20))
@@ -708,7 +708,7 @@ ROW = st.builds(lambda stamp, values: "\t".join([stamp, *values]), STAMP_FIELD,
 TEXT_BODY = st.lists(st.tuples(ROW, st.sampled_from(["\r\r\n", "\n", "\r\n"])), max_size=20)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(deadline=None)
 @given(TEXT_BODY.map(lambda rows: "".join(row + end for row, end in rows)))
 def test_any_text_body_parses_or_raises_imu_error(body: str) -> None:
     with tempfile.TemporaryDirectory() as folder:

@@ -47,7 +47,7 @@ def unannotated_row(tmp_path_factory) -> dict:
     return write_episode(_episode("a_plain", {}), tmp_path_factory.mktemp("plain"), ["parquet"])
 
 
-@settings(max_examples=40, deadline=None)
+@settings(deadline=None)
 @given(bounds=phases(MCAP_MAX_NS))
 def test_phase_bounds_come_back_exactly_from_mcap_and_parquet(bounds, unannotated_row):
     with tempfile.TemporaryDirectory() as folder:
@@ -59,7 +59,7 @@ def test_phase_bounds_come_back_exactly_from_mcap_and_parquet(bounds, unannotate
         assert td.open_dataset(out).episode("a_plain").phases == {}
 
 
-@settings(max_examples=40, deadline=None)
+@settings(deadline=None)
 @given(bounds=phases(INT64_MAX))
 def test_parquet_keeps_any_int64_bound_exactly(bounds, unannotated_row):
     with tempfile.TemporaryDirectory() as folder:

@@ -42,8 +42,13 @@ def test_the_objective_is_what_scipy_reaches(seed):
         p = 1 / (1 + np.exp(-(K @ v)))
         return model.objective(v, 0.0, K, y), K @ (p - y + 0.2 * v)
 
-    best = minimize(loss, np.zeros(len(y)), jac=True, method="L-BFGS-B",
-                    options={"maxiter": 20000, "ftol": 1e-16, "gtol": 1e-12})
+    def hessian(v: np.ndarray) -> np.ndarray:
+        p = 1 / (1 + np.exp(-(K @ v)))
+        return K @ ((p * (1 - p))[:, None] * K) + 0.2 * K
+
+    # scipy's own Newton trust region with the exact Hessian: the ill-conditioned kernel takes L-BFGS thousands of
+    # steps to the same point
+    best = minimize(loss, np.zeros(len(y)), jac=True, hess=hessian, method="trust-exact", options={"gtol": 1e-10})
     ours = model.objective(model.dual_coef_, 0.0, K, y)
     assert ours <= best.fun + 1e-7 and ours == pytest.approx(best.fun, rel=1e-6)
 

@@ -36,8 +36,8 @@ def test_ndconv_matches_the_equations(channels, out_channels, k, seed):
 
 def test_gradients_in_float64():
     torch.manual_seed(0)
-    layer = NDConv3d(2, 3, 3, padding=1, bias=True).double()
-    x = torch.rand(1, 2, 3, 4, 4, dtype=torch.float64, requires_grad=True)
+    layer = NDConv3d(2, 2, 3, padding=1, bias=True).double()  # a 3 x 3 image: corners, edges and a centre
+    x = torch.rand(1, 2, 3, 3, 3, dtype=torch.float64, requires_grad=True)
     weight = layer.weight.detach().clone().requires_grad_()
     assert torch.autograd.gradcheck(lambda x, w: _with_weight(layer, x, w), (x, weight))
     assert torch.autograd.gradcheck(lambda x: window_abs_sum(x, 3), (torch.rand(1, 1, 4, 4, 5, dtype=torch.float64,

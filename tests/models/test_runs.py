@@ -33,6 +33,9 @@ from torchtools import coded_episode, converted, write_dataset
 TINY = Settings(epochs=1, size=16)
 
 
+pytestmark = pytest.mark.xdist_group("models/test_runs")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def exo(tmp_path_factory):
     """Ten coded-frame episodes of five objects, one stable and one unstable each."""
@@ -194,7 +197,7 @@ def test_training_resumes_only_on_unchanged_dataset_content_and_overwrite_starts
     assert main([*train, "--epochs", "2"]) == 0  # unchanged: resumed
     resumed = json.loads((model / "model.json").read_text())["result"]["losses"]
     _flip_labels(tmp_path / "raw", ["trial_000", "trial_002"])
-    assert not convert(tmp_path / "raw", root).failed
+    assert not convert(tmp_path / "raw", root, formats=("parquet",)).failed  # as converted() did
     capsys.readouterr()
     assert main([*train, "--epochs", "3"]) == 2
     assert capsys.readouterr().err.splitlines() == [

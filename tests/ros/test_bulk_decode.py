@@ -123,7 +123,7 @@ def decode(raws: list[bytes], encoding: str) -> bulk_decode.Decoded:
     return decode_columns(raws, KITCHEN, STORE, "ros1" if encoding == "ros1" else "cdr", deserialiser(encoding))
 
 
-@settings(max_examples=80, deadline=None)
+@settings(deadline=None)
 @given(layouts=st.lists(shapes, min_size=1, max_size=3),
        picks=st.lists(st.tuples(st.integers(0, 2), st.integers(1, FEW + 2)), min_size=1, max_size=8),
        encoding=st.sampled_from(["ros1", "cdr-le", "cdr-be"]), seed=st.integers(0, 2**32 - 1))

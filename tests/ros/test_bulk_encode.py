@@ -19,7 +19,7 @@ def header(t_ns: int, frame_id: str):  # noqa: ANN201
     return types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(deadline=None)
 @given(frame_id=names, joints=st.lists(names, max_size=9), t_ns=times, seed=st.integers(0, 2**31))
 def test_joint_states(frame_id, joints, t_ns, seed):
     rng = np.random.default_rng(seed)
@@ -34,7 +34,7 @@ def test_joint_states(frame_id, joints, t_ns, seed):
         assert bulk[i] == bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(deadline=None)
 @given(frame_id=names, pads=st.lists(st.tuples(names, st.integers(0, 9), st.integers(0, 9), st.integers(0, 30)),
                                      max_size=5), t_ns=times, seed=st.integers(0, 2**31))
 def test_taxel_arrays(frame_id, pads, t_ns, seed):
@@ -50,7 +50,7 @@ def test_taxel_arrays(frame_id, pads, t_ns, seed):
         assert bulk[i] == bytes(store.serialize_cdr(msg, "tactile_msgs/msg/TaxelArray"))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(deadline=None)
 @given(frame_id=names, rows=st.integers(0, 9), cols=st.integers(0, 9), t_ns=times, seed=st.integers(0, 2**31))
 def test_float_images(frame_id, rows, cols, t_ns, seed):
     pixels = np.random.default_rng(seed).normal(size=(len(t_ns), rows * cols)).astype(np.float32)

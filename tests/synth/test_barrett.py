@@ -33,6 +33,9 @@ N_SAMPLES = round(DURATION * RATE)
 FINGERS = ("finger1", "finger2", "finger3")
 
 
+pytestmark = pytest.mark.xdist_group("synth/test_barrett")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, int]:
     out = tmp_path_factory.mktemp("barrett")

@@ -40,6 +40,9 @@ def _frames(path: Path, *, crop: bool = False) -> np.ndarray:
     return frames
 
 
+pytestmark = pytest.mark.xdist_group("synth/test_exo")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, int]:
     out = tmp_path_factory.mktemp("exo")

@@ -20,6 +20,9 @@ N_SAMPLES = round(DURATION * RATE)
 INFORMATIVE_JOINTS = ("finger_1_joint_1", "finger_2_joint_1", "finger_middle_joint_1", "palm_finger_1_joint")
 
 
+pytestmark = pytest.mark.xdist_group("synth/test_robotiq")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, int]:
     out = tmp_path_factory.mktemp("robotiq")

@@ -26,6 +26,9 @@ def root(tmp_path):
     return write_dataset(tmp_path, rows)
 
 
+pytestmark = pytest.mark.xdist_group("torch/test_cache_checks")  # one xdist worker: its module fixtures built once
+
+
 @pytest.fixture(scope="module")
 def robotiq(tmp_path_factory):
     return converted(tmp_path_factory.mktemp("robotiq"), synth_robotiq_session, 4)

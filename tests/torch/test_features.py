@@ -11,13 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from conftest import real_folder
-from tactile_data.convert import convert
-from tactile_data.converters.trial import ConvertOptions
 from tactile_data.synth.barrett import synth_barrett_session
 from tactile_data.synth.robotiq import synth_robotiq_session
 from tactile_data.torch import MomentFeatureDataset, TaxelSequenceDataset, pad_moments, resize_time
 from torchtools import converted
+
+pytestmark = pytest.mark.xdist_group("torch/test_features")  # one xdist worker: its module fixtures built once
 
 
 @pytest.fixture(scope="module")
@@ -98,15 +97,13 @@ def test_resize_time_is_linear_interpolation_along_time(values, length):
                                    atol=1e-9)
 
 
-def test_the_real_biotac_set_gives_1276_finite_rows_in_41_groups(tmp_path):
-    folder = real_folder("bts3")
-    options = ConvertOptions(label_column="slipped", unstable_when="1", object_column="object",
-                             pads={"ff": "ff_biotac_", "mf": "mf_biotac_", "th": "th_biotac_"})
-    assert not convert(folder / "biotac-palmdown-grasps.csv", tmp_path / "out", source="taxel-csv",
-                       formats=("parquet",), options=options).failed
+@pytest.mark.long
+@pytest.mark.xdist_group("biotac")  # one worker converts the set for both
+def test_the_real_biotac_set_gives_1276_finite_rows_in_41_groups(biotac):
+    out, _ = biotac
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # nothing left out
-        ds = MomentFeatureDataset(tmp_path / "out", progress=False)
+        ds = MomentFeatureDataset(out, progress=False)
     X, y, groups = ds.to_numpy()
     assert X.shape == (1276, 9) and np.isfinite(X).all() and len(set(groups)) == 41
     assert (X[:, 1] == 0).all()  # m10 of a 1 x 24 pad: one row, a constant 0 kept at 0

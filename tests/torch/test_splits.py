@@ -13,7 +13,7 @@ def table(objects: list[str | None], labels: list[str | None]) -> pd.DataFrame:
                          "label": labels})
 
 
-@settings(deadline=None, max_examples=40)
+@settings(deadline=None)
 @given(st.lists(st.sampled_from(["a", "b", "c", "d", "e", None]), min_size=4, max_size=60), st.integers(0, 99))
 def test_object_splits_share_no_object_and_are_reproducible(objects, seed):
     episodes = table(objects, ["stable"] * len(objects))
