@@ -97,6 +97,27 @@ def biotac(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, An
     return built_once(tmp_path_factory, "biotac", build)
 
 
+@pytest.fixture(scope="session")
+def exo_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A raw exoskeleton session of two small trials (64x36, 2 s), made once per worker; tests
+    that change it copy it first."""
+    from tactile_data.synth.exo import synth_exo_session
+
+    raw = tmp_path_factory.mktemp("exo") / "raw"
+    synth_exo_session(raw, episodes=2, seed=1, width=64, height=36, duration_s=2.0)
+    return raw
+
+
+@pytest.fixture(scope="session")
+def exo_output(exo_session: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The convert output of :func:`exo_session`; tests that change it copy it first."""
+    from tactile_data.convert import convert
+
+    out = tmp_path_factory.mktemp("exo") / "out"
+    assert convert(exo_session, out).failed == []
+    return out
+
+
 def lines(report: Iterable[Note]) -> list[str]:
     """A report as the CLI prints it: each note's text, with its kind unless it is info."""
     return [str(note) for note in report]

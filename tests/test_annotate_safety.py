@@ -16,7 +16,6 @@ from mcap.writer import Writer
 import tactile_data as td
 from tactile_data.cli import main
 from tactile_data.locate import locate
-from tactile_data.synth.exo import synth_exo_session
 from tactile_data.validate import validate
 
 MS = 1_000_000
@@ -25,19 +24,15 @@ MS = 1_000_000
 pytestmark = pytest.mark.xdist_group("test_annotate_safety")  # one xdist worker: its module fixtures built once
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory) -> Path:
-    raw = tmp_path_factory.mktemp("annotate") / "raw"
-    synth_exo_session(raw, episodes=2, seed=1, width=64, height=36, duration_s=2.0)
-    return raw
+@pytest.fixture
+def session(exo_session) -> Path:
+    return exo_session
 
 
-@pytest.fixture(scope="module")
-def read_only_out(session, tmp_path_factory) -> Path:
+@pytest.fixture
+def read_only_out(exo_output) -> Path:
     """A convert output that tests leave as it is."""
-    out = tmp_path_factory.mktemp("annotate") / "out"
-    assert main(["convert", str(session), str(out), "--quiet"]) == 0
-    return out
+    return exo_output
 
 
 @pytest.fixture

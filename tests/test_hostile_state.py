@@ -15,7 +15,6 @@ from faulttools import deadline
 from tactile_data.cli import main
 from tactile_data.errors import FileError
 from tactile_data.manifest import manifest_path, read_manifest
-from tactile_data.synth.exo import synth_exo_session
 from tactile_data.torch import TripletDataset
 from tactile_data.torch.splits import load_split
 
@@ -26,23 +25,14 @@ DEEP = "[" * 100_000 + "]" * 100_000
 pytestmark = pytest.mark.xdist_group("test_hostile_state")  # one xdist worker: its module fixtures built once
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory) -> Path:
-    raw = tmp_path_factory.mktemp("hostile") / "raw"
-    synth_exo_session(raw, episodes=2, seed=3, width=64, height=36, duration_s=1.5)
-    return raw
-
-
-@pytest.fixture(scope="module")
-def converted(session, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("hostile") / "out"
-    assert main(["convert", str(session), str(out), "--quiet"]) == 0
-    return out
+@pytest.fixture
+def session(exo_session) -> Path:
+    return exo_session
 
 
 @pytest.fixture
-def out(converted, tmp_path) -> Path:
-    return Path(shutil.copytree(converted, tmp_path / "out"))
+def out(exo_output, tmp_path) -> Path:
+    return Path(shutil.copytree(exo_output, tmp_path / "out"))
 
 
 def fifo(path: Path) -> Path:
