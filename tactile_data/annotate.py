@@ -338,13 +338,18 @@ def _update_manifest(manifest: dict[str, Any], columns: dict[str, object], given
     manifest["row"].update(columns)
     manifest["row"].pop(ANNOTATED, None)
     if given is not None:
-        manifest["row"][ANNOTATED] = {p: list(b) for p, b in given.items()}
+        manifest["row"][ANNOTATED] = _as_json(given)
     if mcap is not None and (rel := mcap.relative_to(out).as_posix()) in manifest["outputs"]:
         manifest["outputs"][rel] = file_record(stage.files[mcap])
     stage.write_bytes(manifest_path(out, manifest["episode_id"]), json.dumps(manifest, indent=1).encode())
 
 
 # --- convert: manual phases survive a new conversion ---------------------------------------------
+
+def _as_json(phases: Mapping[str, Bounds]) -> dict[str, list[int]]:
+    """Phases as their record in a manifest (and phases.json) has them."""
+    return {phase: list(bounds) for phase, bounds in phases.items()}
+
 
 def annotated_phases(manifest: dict[str, Any] | None) -> dict[str, tuple[int, int]] | None:
     """The manual phases that ``annotate`` gave an episode, as its manifest records them. A
@@ -415,7 +420,7 @@ def reapply_annotation(episode: Episode, previous: dict[str, Any] | None,
         phases, method, notes = merge_phases(given, span.start_ns, span.end_ns, episode.phases if split else {},
                                              found if split else [])
     except ValueError as error:
-        shown = json.dumps({p: list(b) for p, b in given.items()})
+        shown = json.dumps(_as_json(given))
         episode.report.append(Note(f"phases: the manual phases of an earlier annotate, {shown}, not re-applied: "
                                    f"{reason(error)}", "warning"))
         return None
@@ -433,5 +438,5 @@ def prepare_keeping_annotation(writer: EpisodeWriter, episode: Episode,
     given = reapply_annotation(episode, previous, writer.stats)
     row = writer.prepare(episode)
     if given is not None:
-        row[ANNOTATED] = {p: list(b) for p, b in given.items()}
+        row[ANNOTATED] = _as_json(given)
     return row

@@ -234,9 +234,10 @@ def _same_origin(job: TrialJob, previous: dict[str, Any]) -> bool:
 def _replaced(job: TrialJob, episode_id: str, digest: str, previous: dict[str, Any]) -> str | None:
     """Why converting would replace an episode of the same id from another origin (``None``: it
     would not; identical inputs make an identical episode wherever they are, a moved session)."""
-    recorded, here = recorded_origin(previous), job.origin()
-    if job.overwrite or previous["content_hash"] == digest or recorded is None or recorded == here:
+    if job.overwrite or previous["content_hash"] == digest or _same_origin(job, previous):
         return None
+    recorded, here = recorded_origin(previous), job.origin()
+    assert recorded is not None  # _same_origin holds for a manifest without one
     return (f"{episode_id}: OUT holds the episode of this id converted from {recorded['path']} "
             f"({recorded['source']}), kept; {here['path']} ({here['source']}) would replace it (convert with "
             "--prefix NAME to keep both, or --overwrite to replace it)")
